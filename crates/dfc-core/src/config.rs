@@ -1,0 +1,350 @@
+//! The registration configuration: one serde struct, sections in pipeline order, every field with
+//! its meaning, unit and default. Round-trips through TOML (and JSON).
+//!
+//! Lengths that scale with the data are given in voxels (`*_voxels`) and turned into metres with
+//! the voxel size in use; the few absolute lengths end in `_m`.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::geometry::NormalOrientation;
+use crate::refine::IcpMethod;
+
+/// The whole configuration of a [`crate::Registrar`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    /// Seed of every random choice (correspondence subsampling, RANSAC). Default 0.
+    pub seed: u64,
+    /// Downsampling.
+    pub preprocess: PreprocessConfig,
+    /// Normals and FPFH.
+    pub features: FeatureConfig,
+    /// Descriptor matching.
+    pub matching: MatchingConfig,
+    /// The robust estimator.
+    pub solver: SolverConfig,
+    /// Deciding whether the result can be trusted.
+    pub verify: VerifyConfig,
+    /// ICP refinement.
+    pub refine: RefineConfig,
+}
+
+/// Downsampling settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PreprocessConfig {
+    /// Voxel edge, metres. `None` (default): chosen from the clouds so that the larger one keeps
+    /// about `auto_voxel_target_points` points, and reported in the result.
+    pub voxel_size_m: Option<f64>,
+    /// Target point count after downsampling when the voxel is chosen automatically. Default 20000.
+    pub auto_voxel_target_points: usize,
+    /// Fewest points a cloud may have after downsampling. Default 30.
+    pub min_points: usize,
+}
+
+impl Default for PreprocessConfig {
+    fn default() -> Self {
+        Self { voxel_size_m: None, auto_voxel_target_points: 20_000, min_points: 30 }
+    }
+}
+
+/// Normal and FPFH settings (the 3DMatch protocol's by default).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FeatureConfig {
+    /// Normal estimation radius, voxels. Default 2.
+    pub normal_radius_voxels: f64,
+    /// Most neighbours for a normal. Default 30.
+    pub normal_max_neighbors: usize,
+    /// How normals are oriented. Default: towards the cloud's centroid (rigid-invariant).
+    pub normal_orientation: NormalOrientation,
+    /// FPFH radius, voxels. Default 5.
+    pub fpfh_radius_voxels: f64,
+    /// Most neighbours for FPFH. Default 100.
+    pub fpfh_max_neighbors: usize,
+}
+
+impl Default for FeatureConfig {
+    fn default() -> Self {
+        Self {
+            normal_radius_voxels: 2.0,
+            normal_max_neighbors: 30,
+            normal_orientation: NormalOrientation::TowardsCentroid,
+            fpfh_radius_voxels: 5.0,
+            fpfh_max_neighbors: 100,
+        }
+    }
+}
+
+/// Descriptor-matching settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MatchingConfig {
+    /// Keep only mutual nearest neighbours. Default false.
+    pub mutual: bool,
+    /// At most this many correspondences (a seeded uniform subsample). Default 5000.
+    pub max_correspondences: usize,
+}
+
+impl Default for MatchingConfig {
+    fn default() -> Self {
+        Self { mutual: false, max_correspondences: 5000 }
+    }
+}
+
+/// Which robust estimator runs on the correspondences.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// The learning-free consistency solver (seeds, local consistency, weighted SVD).
+    #[default]
+    Geometric,
+    /// RANSAC on correspondences.
+    Ransac,
+}
+
+impl Method {
+    /// The method's name as the CLI spells it.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Geometric => "geometric",
+            Self::Ransac => "ransac",
+        }
+    }
+}
+
+impl std::str::FromStr for Method {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "geometric" => Ok(Self::Geometric),
+            "ransac" => Ok(Self::Ransac),
+            "dfc" => Err(Error::Config(
+                "method `dfc` needs the trained network, which this build does not have yet; use `geometric` or `ransac`".into(),
+            )),
+            other => Err(Error::Config(format!("unknown method `{other}` (expected `geometric` or `ransac`)"))),
+        }
+    }
+}
+
+/// Robust-estimator settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SolverConfig {
+    /// The estimator. Default `geometric`.
+    pub method: Method,
+    /// Consistency solver: seeds N_S. Default 200.
+    pub num_seeds: usize,
+    /// Consistency solver: correspondences per seed, k. Default 40.
+    pub k: usize,
+    /// Consistency solver: length-consistency scale sigma, in units of the inlier threshold. Default 1.
+    pub sigma_tau: f64,
+    /// Consistency solver: seed non-maximum-suppression radius, in units of the inlier threshold
+    /// (0 disables it). Default 1.
+    pub nms_radius_tau: f64,
+    /// Consistency solver: power iterations for each principal vector. Default 20.
+    pub power_iterations: usize,
+    /// Consistency solver: reweighted refinement steps of the best hypothesis. Default 20.
+    pub refine_iterations: usize,
+    /// RANSAC: most samples. Default 100000.
+    pub ransac_max_iterations: usize,
+    /// RANSAC: early-stop confidence. Default 0.999.
+    pub ransac_confidence: f64,
+    /// RANSAC: edge-length similarity a sample needs. Default 0.9.
+    pub ransac_edge_ratio: f64,
+}
+
+impl Default for SolverConfig {
+    fn default() -> Self {
+        Self {
+            method: Method::Geometric,
+            num_seeds: 200,
+            k: 40,
+            sigma_tau: 1.0,
+            nms_radius_tau: 1.0,
+            power_iterations: 20,
+            refine_iterations: 20,
+            ransac_max_iterations: 100_000,
+            ransac_confidence: 0.999,
+            ransac_edge_ratio: 0.9,
+        }
+    }
+}
+
+/// Verification settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct VerifyConfig {
+    /// Inlier threshold tau, metres. `None` (default): 2 x the voxel size (0.10 m at the indoor
+    /// 0.05 m voxel, 0.60 m at the outdoor 0.30 m voxel, as the paper).
+    pub inlier_threshold_m: Option<f64>,
+    /// Fewest inlier correspondences for a verified result. Default 12.
+    pub min_inliers: usize,
+}
+
+impl Default for VerifyConfig {
+    fn default() -> Self {
+        Self { inlier_threshold_m: None, min_inliers: 12 }
+    }
+}
+
+/// ICP refinement settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RefineConfig {
+    /// Run ICP after the solver. Default true.
+    pub enabled: bool,
+    /// Error metric. Default point-to-plane.
+    pub method: IcpMethod,
+    /// Pairs farther apart are ignored, voxels. Default 1.5.
+    pub max_correspondence_distance_voxels: f64,
+    /// Most ICP iterations. Default 30.
+    pub max_iterations: usize,
+    /// ICP stops when an update rotates by less than this, radians. Default 1e-6.
+    pub tolerance_rad: f64,
+    /// ... and translates by less than this, metres. Default 1e-6.
+    pub tolerance_m: f64,
+}
+
+impl Default for RefineConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            method: IcpMethod::PointToPlane,
+            max_correspondence_distance_voxels: 1.5,
+            max_iterations: 30,
+            tolerance_rad: 1e-6,
+            tolerance_m: 1e-6,
+        }
+    }
+}
+
+/// Names of the built-in presets.
+pub const PRESETS: [&str; 3] = ["indoor", "outdoor", "object"];
+
+impl Config {
+    /// A built-in preset: `indoor` (RGB-D fragments: voxel 0.05 m, tau 0.10 m), `outdoor` (LiDAR
+    /// sweeps: voxel 0.30 m, tau 0.60 m) or `object` (small scanned objects: voxel chosen from
+    /// the clouds for about 5000 points, tau 2 voxels).
+    ///
+    /// # Errors
+    /// [`Error::Config`] for another name.
+    pub fn preset(name: &str) -> Result<Self> {
+        let mut c = Self::default();
+        match name {
+            "indoor" => {
+                c.preprocess.voxel_size_m = Some(0.05);
+                c.verify.inlier_threshold_m = Some(0.10);
+            }
+            "outdoor" => {
+                c.preprocess.voxel_size_m = Some(0.30);
+                c.verify.inlier_threshold_m = Some(0.60);
+            }
+            "object" => {
+                c.preprocess.auto_voxel_target_points = 5000;
+            }
+            other => {
+                return Err(Error::Config(format!(
+                    "unknown preset `{other}` (expected one of {})",
+                    PRESETS.join(", ")
+                )));
+            }
+        }
+        Ok(c)
+    }
+
+    /// Parses a TOML document; missing fields take their defaults, unknown fields are errors.
+    ///
+    /// # Errors
+    /// [`Error::Config`] with the parser's message.
+    pub fn from_toml(text: &str) -> Result<Self> {
+        let c: Self = toml::from_str(text).map_err(|e| Error::Config(e.to_string()))?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// The configuration as TOML.
+    ///
+    /// # Errors
+    /// [`Error::Config`] if serialisation fails (it does not for valid configs).
+    pub fn to_toml(&self) -> Result<String> {
+        toml::to_string_pretty(self).map_err(|e| Error::Config(e.to_string()))
+    }
+
+    /// Checks every value's range.
+    ///
+    /// # Errors
+    /// [`Error::Config`] naming the first bad field.
+    pub fn validate(&self) -> Result<()> {
+        let positive = |name: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(Error::Config(format!("`{name}` must be a positive number, got {v}")))
+            }
+        };
+        if let Some(v) = self.preprocess.voxel_size_m {
+            positive("preprocess.voxel_size_m", v)?;
+        }
+        if let Some(v) = self.verify.inlier_threshold_m {
+            positive("verify.inlier_threshold_m", v)?;
+        }
+        positive("features.normal_radius_voxels", self.features.normal_radius_voxels)?;
+        positive("features.fpfh_radius_voxels", self.features.fpfh_radius_voxels)?;
+        positive("solver.sigma_tau", self.solver.sigma_tau)?;
+        positive("refine.max_correspondence_distance_voxels", self.refine.max_correspondence_distance_voxels)?;
+        if !(self.solver.nms_radius_tau.is_finite() && self.solver.nms_radius_tau >= 0.0) {
+            return Err(Error::Config("`solver.nms_radius_tau` must be >= 0".into()));
+        }
+        if !(0.0..1.0).contains(&self.solver.ransac_confidence) {
+            return Err(Error::Config("`solver.ransac_confidence` must be in [0, 1)".into()));
+        }
+        if !(0.0..=1.0).contains(&self.solver.ransac_edge_ratio) {
+            return Err(Error::Config("`solver.ransac_edge_ratio` must be in [0, 1]".into()));
+        }
+        for (name, v) in [
+            ("preprocess.auto_voxel_target_points", self.preprocess.auto_voxel_target_points),
+            ("features.normal_max_neighbors", self.features.normal_max_neighbors),
+            ("features.fpfh_max_neighbors", self.features.fpfh_max_neighbors),
+            ("matching.max_correspondences", self.matching.max_correspondences),
+            ("solver.num_seeds", self.solver.num_seeds),
+            ("solver.k", self.solver.k),
+        ] {
+            if v == 0 {
+                return Err(Error::Config(format!("`{name}` must be at least 1")));
+            }
+        }
+        if self.preprocess.min_points < 3 {
+            return Err(Error::Config("`preprocess.min_points` must be at least 3".into()));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn toml_round_trip_and_presets() {
+        for name in PRESETS {
+            let c = Config::preset(name).unwrap();
+            let text = c.to_toml().unwrap();
+            assert_eq!(Config::from_toml(&text).unwrap(), c, "{text}");
+        }
+        assert!(Config::preset("underwater").is_err());
+    }
+
+    #[test]
+    fn partial_toml_and_errors() {
+        let c = Config::from_toml("seed = 7\n[solver]\nmethod = \"ransac\"\n").unwrap();
+        assert_eq!(c.seed, 7);
+        assert_eq!(c.solver.method, Method::Ransac);
+        assert_eq!(c.solver.num_seeds, 200);
+        assert!(Config::from_toml("[solver]\nnum_seedz = 3\n").unwrap_err().to_string().contains("num_seedz"));
+        assert!(Config::from_toml("[preprocess]\nvoxel_size_m = -1.0\n").is_err());
+    }
+}

@@ -1,0 +1,59 @@
+//! The library's error type.
+//!
+//! An [`Error`] is for input that cannot be used (a file that cannot be read, a cloud with no
+//! points, a malformed header). A registration that did not find a reliable transform is *not* an
+//! error: it is a [`crate::Registration`] with `verified = false`.
+
+use std::path::PathBuf;
+
+/// Everything that can go wrong in dfc-core.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// The operating system refused to open, read or write a file.
+    #[error("{source}: {}", path.display())]
+    Io {
+        /// The file concerned.
+        path: PathBuf,
+        /// What the operating system said.
+        source: std::io::Error,
+    },
+    /// A file could be read but its content is not a valid point cloud in its format.
+    #[error("{message}: {}", path.display())]
+    Format {
+        /// The file concerned.
+        path: PathBuf,
+        /// What is wrong, in words (for example "PLY header ends before `end_header`").
+        message: String,
+    },
+    /// The file's extension (and content) matches no supported format.
+    #[error(
+        "unknown point-cloud format (supported: .ply, .pcd, .xyz, .txt, .npy): {}",
+        path.display()
+    )]
+    UnknownFormat {
+        /// The file concerned.
+        path: PathBuf,
+    },
+    /// Input data that no stage can work with (empty cloud, NaN coordinates, too few points).
+    #[error("{0}")]
+    InvalidInput(String),
+    /// A configuration value out of its allowed range, or a config file that does not parse.
+    #[error("invalid configuration: {0}")]
+    Config(String),
+}
+
+impl Error {
+    /// Builds an [`Error::Format`] for `path`.
+    pub fn format(path: impl Into<PathBuf>, message: impl Into<String>) -> Self {
+        Self::Format { path: path.into(), message: message.into() }
+    }
+
+    /// Builds an [`Error::Io`] for `path`.
+    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Self::Io { path: path.into(), source }
+    }
+}
+
+/// The library's result type.
+pub type Result<T, E = Error> = std::result::Result<T, E>;

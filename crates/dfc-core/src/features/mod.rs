@@ -1,0 +1,5 @@
+//! Local 3-D descriptors.
+
+pub mod fpfh;
+
+pub use fpfh::{Fpfh, compute_fpfh};

@@ -1,0 +1,172 @@
+//! k-d tree indices over 3-D points and FPFH features, wrapping kiddo.
+//!
+//! Queries return neighbours sorted by distance (ties in kiddo's deterministic order), with
+//! squared Euclidean distances.
+
+use std::num::NonZeroUsize;
+
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+
+use crate::cloud::Point;
+use crate::error::{Error, Result};
+
+/// A k-d tree over 3-D points.
+pub struct PointIndex {
+    tree: Option<ImmutableKdTree<f32, 3>>,
+    len: usize,
+}
+
+impl std::fmt::Debug for PointIndex {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PointIndex").field("len", &self.len).finish_non_exhaustive()
+    }
+}
+
+impl PointIndex {
+    /// Builds the index.
+    ///
+    /// # Errors
+    /// [`Error::InvalidInput`] if kiddo refuses the points (for example too many identical ones).
+    pub fn new(points: &[Point]) -> Result<Self> {
+        if points.is_empty() {
+            return Ok(Self { tree: None, len: 0 });
+        }
+        let tree = ImmutableKdTree::new_from_slice(points)
+            .map_err(|e| Error::InvalidInput(format!("cannot index points: {e:?}")))?;
+        Ok(Self { tree: Some(tree), len: points.len() })
+    }
+
+    /// Number of indexed points.
+    #[must_use]
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether the index is empty.
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// The nearest point: `(index, squared distance)`, or `None` if the index is empty.
+    #[must_use]
+    pub fn nearest(&self, q: &Point) -> Option<(u32, f32)> {
+        let tree = self.tree.as_ref()?;
+        let r = tree.query(q).nearest_one::<SquaredEuclidean<f32>>().execute();
+        Some((r.item, r.distance))
+    }
+
+    /// Up to `k` nearest points within `radius_m`, sorted by distance, appended to `out` as
+    /// `(index, squared distance)` after clearing it.
+    pub fn knn_within(&self, q: &Point, k: usize, radius_m: f32, out: &mut Vec<(u32, f32)>) {
+        out.clear();
+        let (Some(tree), Some(k)) = (self.tree.as_ref(), NonZeroUsize::new(k)) else {
+            return;
+        };
+        let r2 = radius_m * radius_m;
+        let res = tree.query(q).nearest_n::<SquaredEuclidean<f32>>(k).within(r2).execute();
+        out.extend(res.into_iter().filter(|r| r.distance <= r2).map(|r| (r.item, r.distance)));
+    }
+
+    /// The `k` nearest points, sorted by distance.
+    pub fn knn(&self, q: &Point, k: usize, out: &mut Vec<(u32, f32)>) {
+        out.clear();
+        let (Some(tree), Some(k)) = (self.tree.as_ref(), NonZeroUsize::new(k)) else {
+            return;
+        };
+        let res = tree.query(q).nearest_n::<SquaredEuclidean<f32>>(k).execute();
+        out.extend(res.into_iter().map(|r| (r.item, r.distance)));
+    }
+}
+
+/// Dimension of an FPFH descriptor.
+pub const FPFH_DIM: usize = 33;
+
+/// A k-d tree over 33-bin FPFH descriptors.
+pub struct FeatureIndex {
+    tree: Option<ImmutableKdTree<f32, FPFH_DIM>>,
+}
+
+impl std::fmt::Debug for FeatureIndex {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FeatureIndex").finish_non_exhaustive()
+    }
+}
+
+impl FeatureIndex {
+    /// Builds the index.
+    ///
+    /// # Errors
+    /// [`Error::InvalidInput`] if kiddo refuses the features.
+    pub fn new(features: &[[f32; FPFH_DIM]]) -> Result<Self> {
+        if features.is_empty() {
+            return Ok(Self { tree: None });
+        }
+        let tree = ImmutableKdTree::new_from_slice(features)
+            .map_err(|e| Error::InvalidInput(format!("cannot index features: {e:?}")))?;
+        Ok(Self { tree: Some(tree) })
+    }
+
+    /// The nearest descriptor: `(index, squared distance)`.
+    #[must_use]
+    pub fn nearest(&self, q: &[f32; FPFH_DIM]) -> Option<(u32, f32)> {
+        let tree = self.tree.as_ref()?;
+        let r = tree.query(q).nearest_one::<SquaredEuclidean<f32>>().execute();
+        Some((r.item, r.distance))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn brute(points: &[Point], q: &Point, k: usize, r: f32) -> Vec<(u32, f32)> {
+        let mut all: Vec<(u32, f32)> = points
+            .iter()
+            .enumerate()
+            .map(|(i, p)| (i as u32, crate::geometry::transform::dist2(*p, *q)))
+            .filter(|(_, d)| *d <= r * r)
+            .collect();
+        all.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+        all.truncate(k);
+        all
+    }
+
+    proptest! {
+        #[test]
+        fn knn_matches_brute_force(
+            pts in prop::collection::vec(prop::array::uniform3(-10.0f32..10.0), 1..400),
+            q in prop::array::uniform3(-10.0f32..10.0),
+            k in 1usize..40,
+            r in 0.1f32..30.0,
+        ) {
+            let index = PointIndex::new(&pts).unwrap();
+            let mut got = Vec::new();
+            index.knn_within(&q, k, r, &mut got);
+            let want = brute(&pts, &q, k, r);
+            prop_assert_eq!(got.len(), want.len());
+            for (g, w) in got.iter().zip(&want) {
+                // Same distances in order (indices may differ only between exact ties).
+                prop_assert!((g.1 - w.1).abs() <= 1e-5 * w.1.max(1.0));
+            }
+            let (i, d) = index.nearest(&q).unwrap();
+            let best = brute(&pts, &q, 1, f32::INFINITY)[0];
+            prop_assert!((d - best.1).abs() <= 1e-5 * best.1.max(1.0));
+            prop_assert!((crate::geometry::transform::dist2(pts[i as usize], q) - best.1).abs() <= 1e-5 * best.1.max(1.0));
+        }
+
+        #[test]
+        fn feature_nearest_matches_brute_force(
+            flat in prop::collection::vec(0.0f32..100.0, 33..(200 * 33)),
+            qv in prop::collection::vec(0.0f32..100.0, 33),
+        ) {
+            let feats: Vec<[f32; 33]> = flat.chunks_exact(33).map(|c| c.try_into().unwrap()).collect();
+            let q: [f32; 33] = qv[..].try_into().unwrap();
+            let index = FeatureIndex::new(&feats).unwrap();
+            let (_, d) = index.nearest(&q).unwrap();
+            let best = feats.iter().map(|f| f.iter().zip(&q).map(|(a, b)| (a - b) * (a - b)).sum::<f32>()).fold(f32::INFINITY, f32::min);
+            prop_assert!((d - best).abs() <= 1e-3 * best.max(1.0));
+        }
+    }
+}

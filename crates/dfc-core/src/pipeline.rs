@@ -1,0 +1,337 @@
+//! The whole registration pipeline, in order, and its result. This is the only module that knows
+//! the order of the stages.
+
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use crate::cloud::{Correspondences, PointCloud};
+use crate::config::{Config, Method};
+use crate::error::{Error, Result};
+use crate::features::compute_fpfh;
+use crate::geometry::voxel::count_voxels;
+use crate::geometry::{Transform, estimate_normals, voxel_down};
+use crate::matching::{MatchOptions, PointIndex, match_features};
+use crate::refine::{IcpParams, icp};
+use crate::solver::consistency::{self, ConsistencyParams};
+use crate::solver::ransac::{self, RansacParams};
+use crate::solver::verify::{degeneracy, principal_spreads};
+use crate::solver::SolverResult;
+
+/// Wall time of each stage, milliseconds.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Timings {
+    /// Validation, voxel choice and downsampling of both clouds.
+    pub downsample_ms: f64,
+    /// Normal estimation, both clouds.
+    pub normals_ms: f64,
+    /// FPFH, both clouds.
+    pub features_ms: f64,
+    /// Descriptor matching.
+    pub matching_ms: f64,
+    /// The robust solver, verification included.
+    pub solver_ms: f64,
+    /// ICP.
+    pub refine_ms: f64,
+    /// Everything above.
+    pub total_ms: f64,
+}
+
+/// The result of a registration: a value, whether or not a reliable transform was found.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Registration {
+    /// `p_target = T * p_source`.
+    pub target_from_source: Transform,
+    /// Whether the transform passed verification (enough inliers, non-degenerate support).
+    pub verified: bool,
+    /// Why it did not, when it did not.
+    pub reason: Option<String>,
+    /// Fraction of the downsampled source points with a target point within the inlier
+    /// threshold after alignment (Open3D's `fitness`).
+    pub fitness: f64,
+    /// RMS distance of those points to their nearest target points, metres.
+    pub rmse_m: f64,
+    /// Putative correspondences the solver saw.
+    pub num_correspondences: usize,
+    /// Correspondences within the inlier threshold under the solver's transform.
+    pub num_inliers: usize,
+    /// `num_inliers / num_correspondences`.
+    pub inlier_ratio: f64,
+    /// The voxel size used, metres.
+    pub voxel_size_m: f64,
+    /// Whether that voxel size was chosen automatically.
+    pub voxel_auto: bool,
+    /// The inlier threshold tau used, metres.
+    pub inlier_threshold_m: f64,
+    /// The solver that ran.
+    pub method: Method,
+    /// Source points after downsampling.
+    pub num_source_points: usize,
+    /// Target points after downsampling.
+    pub num_target_points: usize,
+    /// The solver's transform before ICP.
+    pub solver_target_from_source: Transform,
+    /// ICP iterations run (0 when refinement is off or skipped).
+    pub icp_iterations: usize,
+    /// Hypotheses the solver scored.
+    pub num_hypotheses: usize,
+    /// Per correspondence: inlier under the solver's transform.
+    #[serde(skip)]
+    pub inlier_mask: Vec<bool>,
+    /// The correspondences themselves.
+    #[serde(skip)]
+    pub correspondences: Correspondences,
+    /// Wall time per stage.
+    pub timings: Timings,
+}
+
+/// A configured, reusable registration pipeline. Immutable and `Sync`: share it between threads.
+#[derive(Debug, Clone)]
+pub struct Registrar {
+    config: Config,
+}
+
+fn ms(since: Instant) -> f64 {
+    since.elapsed().as_secs_f64() * 1e3
+}
+
+/// The solver's view of a correspondence set: the transform, inliers, and verification.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SolveOutcome {
+    /// The solver's result, `None` with fewer than three correspondences.
+    pub result: Option<SolverResult>,
+    /// Whether the result passed verification.
+    pub verified: bool,
+    /// Why it did not.
+    pub reason: Option<String>,
+}
+
+impl Registrar {
+    /// A registrar for `config`.
+    ///
+    /// # Errors
+    /// [`Error::Config`] if a value is out of range.
+    pub fn new(config: Config) -> Result<Self> {
+        config.validate()?;
+        Ok(Self { config })
+    }
+
+    /// The configuration.
+    #[must_use]
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// The voxel size for a pair of clouds: the configured one, or one chosen so that the larger
+    /// cloud keeps about `auto_voxel_target_points` points. Returns `(voxel_size_m, auto)`.
+    ///
+    /// # Errors
+    /// [`Error::InvalidInput`] for a cloud with no extent.
+    pub fn voxel_size(&self, source: &PointCloud, target: &PointCloud) -> Result<(f64, bool)> {
+        if let Some(v) = self.config.preprocess.voxel_size_m {
+            return Ok((v, false));
+        }
+        let big = if source.len() >= target.len() { source } else { target };
+        let (lo, hi) = big.bounds().ok_or_else(|| Error::InvalidInput("point cloud has no points".into()))?;
+        let diag = (0..3).map(|k| f64::from(hi[k] - lo[k]).powi(2)).sum::<f64>().sqrt();
+        if !(diag > 0.0) {
+            return Err(Error::InvalidInput(
+                "cannot choose a voxel size: all points are identical (give --voxel-size-m)".into(),
+            ));
+        }
+        let want = self.config.preprocess.auto_voxel_target_points as f64;
+        // Surfaces: the occupied-voxel count scales like 1 / v^2; a few fixed-point steps.
+        let mut v = diag / 100.0;
+        for _ in 0..4 {
+            let count = count_voxels(&big.points, v)? as f64;
+            let next = v * (count / want).sqrt();
+            let next = next.clamp(v / 8.0, v * 8.0).max(diag * 1e-6);
+            if ((next - v) / v).abs() < 0.02 {
+                break;
+            }
+            v = next;
+        }
+        // Two significant digits, so the reported value is readable.
+        let mag = 10f64.powf(v.log10().floor() - 1.0);
+        Ok(((v / mag).round() * mag, true))
+    }
+
+    /// Registers `source` onto `target`: returns `target_from_source` and how far to trust it.
+    ///
+    /// # Errors
+    /// [`Error::InvalidInput`] for an empty cloud, non-finite coordinates, or too few points
+    /// after downsampling. A registration that finds no reliable transform is not an error: it
+    /// returns `verified = false`.
+    pub fn register(&self, source: &PointCloud, target: &PointCloud) -> Result<Registration> {
+        let cfg = &self.config;
+        let t0 = Instant::now();
+        source.validate("source")?;
+        target.validate("target")?;
+        let (voxel, voxel_auto) = self.voxel_size(source, target)?;
+        let tau = cfg.verify.inlier_threshold_m.unwrap_or(2.0 * voxel);
+        let (src, tgt) = rayon::join(|| voxel_down(source, voxel), || voxel_down(target, voxel));
+        let (mut src, mut tgt) = (src?, tgt?);
+        for (name, c) in [("source", &src), ("target", &tgt)] {
+            if c.len() < cfg.preprocess.min_points {
+                return Err(Error::InvalidInput(format!(
+                    "the {name} cloud has {} points after downsampling with a {voxel} m voxel; at least {} are needed (use a smaller voxel size)",
+                    c.len(),
+                    cfg.preprocess.min_points
+                )));
+            }
+        }
+        let mut timings = Timings { downsample_ms: ms(t0), ..Timings::default() };
+
+        let t = Instant::now();
+        let (si, ti) = rayon::join(|| PointIndex::new(&src.points), || PointIndex::new(&tgt.points));
+        let (si, ti) = (si?, ti?);
+        let f = &cfg.features;
+        let normal_radius = f.normal_radius_voxels * voxel;
+        let (sn, tn) = rayon::join(
+            || estimate_normals(&src.points, &si, normal_radius, f.normal_max_neighbors, f.normal_orientation),
+            || estimate_normals(&tgt.points, &ti, normal_radius, f.normal_max_neighbors, f.normal_orientation),
+        );
+        timings.normals_ms = ms(t);
+
+        let t = Instant::now();
+        let fpfh_radius = f.fpfh_radius_voxels * voxel;
+        let (sf, tf) = rayon::join(
+            || compute_fpfh(&src.points, &sn, &si, fpfh_radius, f.fpfh_max_neighbors),
+            || compute_fpfh(&tgt.points, &tn, &ti, fpfh_radius, f.fpfh_max_neighbors),
+        );
+        src.normals = Some(sn);
+        tgt.normals = Some(tn);
+        timings.features_ms = ms(t);
+
+        let t = Instant::now();
+        let options = MatchOptions {
+            mutual: cfg.matching.mutual,
+            max_correspondences: cfg.matching.max_correspondences,
+            seed: cfg.seed,
+        };
+        let corr = match_features(&src.points, &sf, &tgt.points, &tf, &options)?;
+        timings.matching_ms = ms(t);
+
+        let t = Instant::now();
+        let mut outcome = self.solve_correspondences(&corr, tau);
+        timings.solver_ms = ms(t);
+        // Geometry that cannot determine a pose makes any answer unreliable.
+        for (name, c) in [("source", &src), ("target", &tgt)] {
+            if let Some(why) = degeneracy(&c.points, 0.5 * voxel) {
+                outcome.verified = false;
+                outcome.reason = Some(format!("degenerate {name} geometry: {why}"));
+            }
+        }
+
+        let solver_t = outcome.result.as_ref().map_or(Transform::IDENTITY, |r| r.target_from_source);
+        let mut final_t = solver_t;
+        let mut icp_iterations = 0;
+        let t = Instant::now();
+        if cfg.refine.enabled && outcome.result.is_some() {
+            let params = IcpParams {
+                method: cfg.refine.method,
+                max_correspondence_distance_m: cfg.refine.max_correspondence_distance_voxels * voxel,
+                max_iterations: cfg.refine.max_iterations,
+                tolerance_rad: cfg.refine.tolerance_rad,
+                tolerance_m: cfg.refine.tolerance_m,
+            };
+            let r = icp(&src.points, &tgt.points, tgt.normals.as_deref(), &ti, &solver_t, &params);
+            final_t = r.target_from_source;
+            icp_iterations = r.iterations;
+        }
+        timings.refine_ms = ms(t);
+
+        let (fitness, rmse_m) = overlap(&src.points, &ti, &final_t, tau);
+        let (num_inliers, inlier_mask, num_hypotheses) = outcome
+            .result
+            .map_or((0, Vec::new(), 0), |r| (r.num_inliers, r.inlier_mask, r.num_hypotheses));
+        timings.total_ms = ms(t0);
+        Ok(Registration {
+            target_from_source: final_t,
+            verified: outcome.verified,
+            reason: outcome.reason,
+            fitness,
+            rmse_m,
+            num_correspondences: corr.len(),
+            num_inliers,
+            inlier_ratio: if corr.is_empty() { 0.0 } else { num_inliers as f64 / corr.len() as f64 },
+            voxel_size_m: voxel,
+            voxel_auto,
+            inlier_threshold_m: tau,
+            method: cfg.solver.method,
+            num_source_points: src.len(),
+            num_target_points: tgt.len(),
+            solver_target_from_source: solver_t,
+            icp_iterations,
+            num_hypotheses,
+            inlier_mask,
+            correspondences: corr,
+            timings,
+        })
+    }
+
+    /// Runs the configured solver and verification on given correspondences, with inlier
+    /// threshold `tau_m` metres (for callers that bring their own correspondences).
+    #[must_use]
+    pub fn solve_correspondences(&self, corr: &Correspondences, tau_m: f64) -> SolveOutcome {
+        let s = &self.config.solver;
+        let result = match s.method {
+            Method::Geometric => consistency::solve(
+                corr,
+                &ConsistencyParams {
+                    num_seeds: s.num_seeds,
+                    k: s.k,
+                    sigma_m: s.sigma_tau * tau_m,
+                    nms_radius_m: s.nms_radius_tau * tau_m,
+                    inlier_threshold_m: tau_m,
+                    power_iterations: s.power_iterations,
+                    refine_iterations: s.refine_iterations,
+                },
+            ),
+            Method::Ransac => ransac::solve(
+                corr,
+                &RansacParams {
+                    max_iterations: s.ransac_max_iterations,
+                    confidence: s.ransac_confidence,
+                    edge_ratio: s.ransac_edge_ratio,
+                    inlier_threshold_m: tau_m,
+                    seed: self.config.seed,
+                },
+            ),
+        };
+        let min_inliers = self.config.verify.min_inliers;
+        let (verified, reason) = match &result {
+            None => (false, Some(format!("only {} correspondences; at least 3 are needed", corr.len()))),
+            Some(r) if r.num_inliers < min_inliers => (
+                false,
+                Some(format!("only {} inlier correspondences (at least {min_inliers} needed)", r.num_inliers)),
+            ),
+            Some(r) => {
+                let support: Vec<_> = corr.source.iter().zip(&r.inlier_mask).filter(|(_, m)| **m).map(|(p, _)| *p).collect();
+                let spread = principal_spreads(&support);
+                if spread[1] < tau_m {
+                    (false, Some(format!("the inlier correspondences lie on a line (spread {:.3} m), so the rotation about it is not determined", spread[1])))
+                } else {
+                    (true, None)
+                }
+            }
+        };
+        SolveOutcome { result, verified, reason }
+    }
+}
+
+/// Fraction of `points` (moved by `t`) with an indexed point within `tau_m`, and their RMS
+/// distance.
+fn overlap(points: &[crate::cloud::Point], index: &PointIndex, t: &Transform, tau_m: f64) -> (f64, f64) {
+    use rayon::prelude::*;
+    let tau2 = (tau_m * tau_m) as f32;
+    let d: Vec<f32> = points
+        .par_iter()
+        .filter_map(|p| index.nearest(&t.apply(*p)).map(|r| r.1).filter(|&d2| d2 < tau2))
+        .collect();
+    if points.is_empty() || d.is_empty() {
+        return (0.0, 0.0);
+    }
+    let sse: f64 = d.iter().map(|&x| f64::from(x)).sum();
+    (d.len() as f64 / points.len() as f64, (sse / d.len() as f64).sqrt())
+}

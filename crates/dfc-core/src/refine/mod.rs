@@ -1,0 +1,5 @@
+//! Local refinement of a pose: ICP.
+
+pub mod icp;
+
+pub use icp::{IcpMethod, IcpParams, IcpResult, icp};

@@ -1,0 +1,333 @@
+//! The learning-free consistency solver: the DFC back end with spatial compatibility in place of
+//! learned features, so that the network can later replace only the features.
+//!
+//! 1. Score every correspondence by its compatibility degree (see [`super::compatibility`]).
+//! 2. Seeds: the `num_seeds` best-scored correspondences, with non-maximum suppression: a
+//!    candidate is skipped when an accepted seed lies within `nms_radius_m` of it (mean of the
+//!    source-side and target-side distances, so the rule is symmetric in source and target).
+//! 3. For each seed (rayon-parallel): its `k` most compatible correspondences; their local
+//!    consistency matrix `M_ij = c_ij`; its principal vector by power iteration, used as weights;
+//!    a weighted SVD gives one hypothesis.
+//! 4. Verification: the hypothesis with the most inliers (residual < `inlier_threshold_m`) wins;
+//!    ties go to the smaller truncated residual sum, then to the better-scored seed.
+//! 5. Refinement: a few iteratively reweighted Procrustes steps on the winner's inliers, weights
+//!    `1 / (1 + (r / tau)^2)`, kept only while the inlier count does not drop.
+
+use rayon::prelude::*;
+
+use super::SolverResult;
+use super::compatibility::SoaCorrespondences;
+use super::svd::weighted_procrustes;
+use super::verify::{count_inliers, inlier_mask};
+use crate::cloud::Correspondences;
+use crate::geometry::Transform;
+
+/// Parameters of the consistency solver.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ConsistencyParams {
+    /// Seeds (hypotheses), N_S.
+    pub num_seeds: usize,
+    /// Neighbours per seed in its local consistency matrix.
+    pub k: usize,
+    /// Length-consistency scale sigma, metres.
+    pub sigma_m: f64,
+    /// Seed non-maximum-suppression radius, metres (0 disables it).
+    pub nms_radius_m: f64,
+    /// Inlier threshold tau, metres.
+    pub inlier_threshold_m: f64,
+    /// Power iterations for the principal vector.
+    pub power_iterations: usize,
+    /// Reweighted refinement steps of the best hypothesis.
+    pub refine_iterations: usize,
+}
+
+/// Principal eigenvector of a symmetric non-negative `n x n` matrix (row-major) by power
+/// iteration from the uniform vector; unit length, non-negative.
+#[must_use]
+pub fn principal_vector(m: &[f32], n: usize, iterations: usize) -> Vec<f64> {
+    let mut v = vec![1.0 / (n as f64).sqrt(); n];
+    let mut next = vec![0.0f64; n];
+    for _ in 0..iterations {
+        for (i, out) in next.iter_mut().enumerate() {
+            let row = &m[i * n..(i + 1) * n];
+            *out = row.iter().zip(&v).map(|(a, b)| f64::from(*a) * b).sum();
+        }
+        let norm = next.iter().map(|x| x * x).sum::<f64>().sqrt();
+        if norm == 0.0 {
+            break;
+        }
+        let mut delta = 0.0;
+        for (a, b) in v.iter_mut().zip(&next) {
+            let nb = b / norm;
+            delta += (*a - nb).abs();
+            *a = nb;
+        }
+        if delta < 1e-9 {
+            break;
+        }
+    }
+    v
+}
+
+/// Runs the solver. Returns `None` when there are fewer than three correspondences.
+#[must_use]
+pub fn solve(c: &Correspondences, p: &ConsistencyParams) -> Option<SolverResult> {
+    let n = c.len();
+    if n < 3 {
+        return None;
+    }
+    let soa = SoaCorrespondences::new(c);
+    let inv_sigma2 = (1.0 / (p.sigma_m * p.sigma_m)) as f32;
+    let scores = soa.degrees(inv_sigma2);
+    let seeds = select_seeds(c, &scores, p.num_seeds, p.nms_radius_m);
+    let k = p.k.min(n - 1).max(2);
+
+    // One hypothesis per seed, in seed order.
+    let hypotheses: Vec<Option<(Transform, usize, f64)>> = seeds
+        .par_iter()
+        .map_init(
+            || (vec![0.0f32; n], Vec::<u32>::with_capacity(n)),
+            |(row, order), &s| {
+                soa.row(s as usize, inv_sigma2, row);
+                order.clear();
+                order.extend((0..n as u32).filter(|&j| j != s && row[j as usize] > 0.0));
+                if order.len() < 2 {
+                    return None;
+                }
+                let take = k.min(order.len());
+                order.select_nth_unstable_by(take - 1, |&a, &b| {
+                    row[b as usize].total_cmp(&row[a as usize]).then(a.cmp(&b))
+                });
+                let mut local: Vec<u32> = Vec::with_capacity(take + 1);
+                local.push(s);
+                local.extend_from_slice(&order[..take]);
+                local[1..].sort_unstable();
+                let m = local.len();
+                let mut mat = vec![0.0f32; m * m];
+                for a in 0..m {
+                    for b in (a + 1)..m {
+                        let v = soa.pair(local[a] as usize, local[b] as usize, inv_sigma2);
+                        mat[a * m + b] = v;
+                        mat[b * m + a] = v;
+                    }
+                }
+                let w = principal_vector(&mat, m, p.power_iterations);
+                let t = weighted_procrustes(&c.source, &c.target, &local, &w)?;
+                let (count, score) = count_inliers(c, &t, p.inlier_threshold_m);
+                Some((t, count, score))
+            },
+        )
+        .collect();
+
+    let mut best: Option<(Transform, usize, f64)> = None;
+    for h in hypotheses.iter().flatten() {
+        let better = match &best {
+            None => true,
+            Some(b) => h.1 > b.1 || (h.1 == b.1 && h.2 > b.2),
+        };
+        if better {
+            best = Some(*h);
+        }
+    }
+    let (mut t, mut count, mut score) = best?;
+    (t, count, score) = refine(c, t, count, score, p);
+    let _ = score;
+    Some(SolverResult {
+        target_from_source: t,
+        num_inliers: count,
+        inlier_mask: inlier_mask(c, &t, p.inlier_threshold_m),
+        num_hypotheses: hypotheses.iter().flatten().count(),
+    })
+}
+
+/// Iteratively reweighted least squares on the inliers of `t`.
+fn refine(
+    c: &Correspondences,
+    mut t: Transform,
+    mut count: usize,
+    mut score: f64,
+    p: &ConsistencyParams,
+) -> (Transform, usize, f64) {
+    let tau = p.inlier_threshold_m;
+    let tau2 = tau * tau;
+    for _ in 0..p.refine_iterations {
+        let m = t.to_f32();
+        let mut idx = Vec::with_capacity(count);
+        let mut w = Vec::with_capacity(count);
+        for (i, (x, y)) in c.source.iter().zip(&c.target).enumerate() {
+            let r2 = f64::from(crate::geometry::transform::dist2(
+                crate::geometry::transform::apply_f32(&m, *x),
+                *y,
+            ));
+            if r2 < tau2 {
+                idx.push(i as u32);
+                w.push(1.0 / (1.0 + r2 / tau2));
+            }
+        }
+        let Some(next) = weighted_procrustes(&c.source, &c.target, &idx, &w) else {
+            break;
+        };
+        let (nc, ns) = count_inliers(c, &next, tau);
+        if nc < count || (nc == count && ns <= score) {
+            break;
+        }
+        (t, count, score) = (next, nc, ns);
+    }
+    (t, count, score)
+}
+
+/// Seeds by score with non-maximum suppression, best first. Ties in score go to the lower index.
+fn select_seeds(c: &Correspondences, scores: &[f32], num_seeds: usize, nms_radius_m: f64) -> Vec<u32> {
+    let mut order: Vec<u32> = (0..scores.len() as u32).collect();
+    order.sort_by(|&a, &b| scores[b as usize].total_cmp(&scores[a as usize]).then(a.cmp(&b)));
+    if nms_radius_m <= 0.0 {
+        order.truncate(num_seeds);
+        return order;
+    }
+    let r = nms_radius_m as f32;
+    let mut seeds: Vec<u32> = Vec::with_capacity(num_seeds);
+    for &i in &order {
+        if seeds.len() >= num_seeds {
+            break;
+        }
+        let (xi, yi) = (c.source[i as usize], c.target[i as usize]);
+        let suppressed = seeds.iter().any(|&s| {
+            let ds = crate::geometry::transform::dist2(xi, c.source[s as usize]).sqrt();
+            let dt = crate::geometry::transform::dist2(yi, c.target[s as usize]).sqrt();
+            0.5 * (ds + dt) < r
+        });
+        if !suppressed {
+            seeds.push(i);
+        }
+    }
+    seeds
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::cloud::Point;
+    use proptest::prelude::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    pub(crate) fn params(tau: f64) -> ConsistencyParams {
+        ConsistencyParams {
+            num_seeds: 100,
+            k: 40,
+            sigma_m: tau,
+            nms_radius_m: tau,
+            inlier_threshold_m: tau,
+            power_iterations: 20,
+            refine_iterations: 20,
+        }
+    }
+
+    /// A rotation whose matrix entries are multiples of 2^-10, from an integer quaternion with
+    /// squared norm 1024: applied to points on a 2^-6 grid it is exact in f32, so the recovered
+    /// transform can be compared with the truth to 1e-9.
+    fn exact_rotation(q: [i32; 4]) -> Option<[[f64; 3]; 3]> {
+        let [a, b, c, d] = q.map(f64::from);
+        let n2 = a * a + b * b + c * c + d * d;
+        if n2 != 1024.0 {
+            return None;
+        }
+        Some([
+            [(a * a + b * b - c * c - d * d) / n2, 2.0 * (b * c - a * d) / n2, 2.0 * (b * d + a * c) / n2],
+            [2.0 * (b * c + a * d) / n2, (a * a - b * b + c * c - d * d) / n2, 2.0 * (c * d - a * b) / n2],
+            [2.0 * (b * d - a * c) / n2, 2.0 * (c * d + a * b) / n2, (a * a - b * b - c * c + d * d) / n2],
+        ])
+    }
+
+    fn quaternions_1024() -> Vec<[i32; 4]> {
+        let mut out = Vec::new();
+        for a in -32..=32 {
+            for b in -32..=32 {
+                for c in -32..=32 {
+                    let r = 1024 - a * a - b * b - c * c;
+                    if r < 0 {
+                        continue;
+                    }
+                    let d = f64::from(r).sqrt() as i32;
+                    if d * d == r {
+                        out.push([a, b, c, d]);
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(48))]
+        #[test]
+        fn clean_correspondences_recovered_exactly(seed in 0u64..10_000, n in 10usize..300) {
+            let qs = quaternions_1024();
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let q = qs[rng.random_range(0..qs.len())];
+            let rotation = exact_rotation(q).unwrap();
+            let translation = [0, 1, 2].map(|_| f64::from(rng.random_range(-640..640)) / 64.0);
+            let truth = Transform { rotation, translation };
+            let source: Vec<Point> = (0..n).map(|_| [0, 1, 2].map(|_| rng.random_range(-256..256) as f32 / 64.0)).collect();
+            let target: Vec<Point> = source.iter().map(|p| {
+                let q = truth.apply_f64(p.map(f64::from));
+                q.map(|x| x as f32)
+            }).collect();
+            // Exactness of the construction.
+            for (p, q) in source.iter().zip(&target) {
+                let e = truth.apply_f64(p.map(f64::from));
+                for k in 0..3 { prop_assert_eq!(f64::from(q[k]), e[k]); }
+            }
+            let c = Correspondences::from_points(source, target).unwrap();
+            let r = solve(&c, &params(0.1)).unwrap();
+            prop_assert_eq!(r.num_inliers, n);
+            for i in 0..3 {
+                for j in 0..3 {
+                    prop_assert!((r.target_from_source.rotation[i][j] - truth.rotation[i][j]).abs() < 1e-9);
+                }
+                prop_assert!((r.target_from_source.translation[i] - truth.translation[i]).abs() < 1e-9);
+            }
+        }
+
+        #[test]
+        fn swapping_source_and_target_inverts(seed in 0u64..10_000) {
+            let (c, _) = noisy_problem(seed, 400, 0.15);
+            let swapped = Correspondences::from_points(c.target.clone(), c.source.clone()).unwrap();
+            let a = solve(&c, &params(0.1)).unwrap();
+            let b = solve(&swapped, &params(0.1)).unwrap();
+            let id = a.target_from_source * b.target_from_source;
+            prop_assert!(id.angle_rad().to_degrees() < 0.05);
+            prop_assert!(id.translation.iter().map(|x| x * x).sum::<f64>().sqrt() < 1e-3);
+        }
+    }
+
+    /// `n` correspondences, a fraction `inlier_ratio` of them inliers with 1 cm noise.
+    pub(crate) fn noisy_problem(seed: u64, n: usize, inlier_ratio: f64) -> (Correspondences, Transform) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let axis = [0, 1, 2].map(|_| rng.random_range(-1.0..1.0));
+        let truth = Transform::from_axis_angle(axis, rng.random_range(0.0..3.1), [1.0, -2.0, 0.5]);
+        let mut s = Vec::new();
+        let mut t = Vec::new();
+        for i in 0..n {
+            let x: Point = [0, 1, 2].map(|_| rng.random_range(-3.0f32..3.0));
+            if (i as f64) < inlier_ratio * n as f64 {
+                let y = truth.apply(x).map(|v| v + rng.random_range(-0.01f32..0.01));
+                s.push(x);
+                t.push(y);
+            } else {
+                s.push(x);
+                t.push([0, 1, 2].map(|_| rng.random_range(-3.0f32..3.0)));
+            }
+        }
+        (Correspondences::from_points(s, t).unwrap(), truth)
+    }
+
+    #[test]
+    fn finds_pose_among_95_percent_outliers() {
+        let (c, truth) = noisy_problem(7, 3000, 0.05);
+        let r = solve(&c, &params(0.1)).unwrap();
+        let e = r.target_from_source * truth.inverse();
+        assert!(e.angle_rad().to_degrees() < 1.0, "{}", e.angle_rad().to_degrees());
+        assert!(r.num_inliers >= 140);
+    }
+}

@@ -1,0 +1,29 @@
+//! Robust estimators of a rigid transform from putative correspondences, most of them wrong.
+//!
+//! - [`consistency`]: the learning-free solver with the shape of the DFC back end: seeds scored by
+//!   spatial compatibility, non-maximum suppression, one local consistency matrix per seed, its
+//!   principal vector as weights, a weighted SVD per seed, verification, refinement.
+//! - [`ransac`]: RANSAC on correspondences, the classic baseline.
+//! - [`svd`]: weighted Procrustes, shared by both.
+//! - [`verify`]: inlier counting and degeneracy checks.
+
+pub mod compatibility;
+pub mod consistency;
+pub mod ransac;
+pub mod svd;
+pub mod verify;
+
+use crate::geometry::Transform;
+
+/// What a solver returns: its best transform and how well it is supported.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SolverResult {
+    /// The best hypothesis, `target_from_source`.
+    pub target_from_source: Transform,
+    /// Correspondences with residual below the inlier threshold under that transform.
+    pub num_inliers: usize,
+    /// Per correspondence: whether it is an inlier.
+    pub inlier_mask: Vec<bool>,
+    /// Hypotheses that were scored.
+    pub num_hypotheses: usize,
+}
