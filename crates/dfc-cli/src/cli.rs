@@ -1,0 +1,114 @@
+//! Command-line arguments (clap derive).
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand};
+
+/// dfc: fast, robust global point-cloud registration.
+///
+/// Two scans of the same place in, the rigid transform that aligns them out, with no initial
+/// guess. Exit codes: 0 success, 1 no reliable transform found, 2 error.
+#[derive(Debug, Parser)]
+#[command(name = "dfc", version, propagate_version = true)]
+pub struct Cli {
+    /// Machine-readable output on stdout (see each command's help for the fields).
+    #[arg(long, global = true)]
+    pub json: bool,
+    /// A TOML configuration file (`dfc config` prints the defaults). Flags override it.
+    #[arg(long, global = true, value_name = "FILE.toml")]
+    pub config: Option<PathBuf>,
+    /// Worker threads (default: all cores).
+    #[arg(long, global = true, value_name = "N")]
+    pub threads: Option<usize>,
+    /// The command.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Register SOURCE onto TARGET and print `target_from_source`.
+    #[command(after_help = "Examples:\n  dfc register tests/data/demo/cloud_bin_1.ply tests/data/demo/cloud_bin_0.ply --preset indoor --gt tests/data/demo/gt.txt\n  dfc register scan_a.pcd scan_b.pcd --preset outdoor --output a_aligned.ply --json")]
+    Register(RegisterArgs),
+    /// Run every pair of a benchmark manifest and print recall, errors and times.
+    #[command(after_help = "Examples:\n  dfc eval tests/data/demo/pairs.tsv\n  dfc eval ../shared/data/real/pairs.tsv --methods geometric,ransac\n  dfc eval 3DMatch/7-scenes-redkitchen/gt.log --fragments fragments/7-scenes-redkitchen --json")]
+    Eval(EvalArgs),
+    /// Print the configuration (defaults, a preset, or a config file with flags applied) as TOML.
+    #[command(after_help = "Example:\n  dfc config --preset outdoor > outdoor.toml")]
+    Config(ConfigArgs),
+}
+
+/// Options shared by the commands that register.
+#[derive(Debug, Args, Clone)]
+pub struct PipelineArgs {
+    /// Preset: indoor (voxel 0.05 m, tau 0.10 m), outdoor (0.30 m, 0.60 m), object (voxel from the clouds).
+    #[arg(long, value_name = "NAME")]
+    pub preset: Option<String>,
+    /// Voxel size in metres (default: from the preset, or chosen from the clouds).
+    #[arg(long, value_name = "METRES")]
+    pub voxel_size_m: Option<f64>,
+    /// Inlier threshold tau in metres (default: 2 x voxel).
+    #[arg(long, value_name = "METRES")]
+    pub inlier_threshold_m: Option<f64>,
+    /// Skip the ICP refinement.
+    #[arg(long)]
+    pub no_refine: bool,
+    /// Seed of every random choice.
+    #[arg(long)]
+    pub seed: Option<u64>,
+}
+
+/// `dfc register`.
+#[derive(Debug, Args)]
+pub struct RegisterArgs {
+    /// The cloud to move (.ply, .pcd, .xyz, .txt, .npy).
+    pub source: PathBuf,
+    /// The fixed cloud.
+    pub target: PathBuf,
+    /// Solver: geometric (learning-free consistency) or ransac.
+    #[arg(long, value_name = "NAME")]
+    pub method: Option<String>,
+    /// Write the source, moved into the target frame, to this PLY file.
+    #[arg(long, value_name = "ALIGNED.ply")]
+    pub output: Option<PathBuf>,
+    /// Ground truth `target_from_source` (16 numbers, row-major): print RE and TE against it.
+    #[arg(long, value_name = "FILE")]
+    pub gt: Option<PathBuf>,
+    /// Pipeline options.
+    #[command(flatten)]
+    pub pipeline: PipelineArgs,
+}
+
+/// `dfc eval`.
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// A pairs.tsv manifest, a 3DMatch gt.log, or a folder holding one.
+    pub manifest: PathBuf,
+    /// Folder of the cloud_bin_*.ply fragments of a gt.log (default: beside it).
+    #[arg(long, value_name = "DIR")]
+    pub fragments: Option<PathBuf>,
+    /// Comma-separated solvers to compare in one run.
+    #[arg(long, value_name = "A,B", default_value = "geometric", value_delimiter = ',')]
+    pub methods: Vec<String>,
+    /// Only pairs whose dataset label is in this comma-separated list.
+    #[arg(long, value_name = "A,B", value_delimiter = ',')]
+    pub datasets: Vec<String>,
+    /// Only the first N pairs.
+    #[arg(long, value_name = "N")]
+    pub limit: Option<usize>,
+    /// Pipeline options (the manifest's voxel_m is used unless --voxel-size-m is given).
+    #[command(flatten)]
+    pub pipeline: PipelineArgs,
+}
+
+/// `dfc config`.
+#[derive(Debug, Args)]
+pub struct ConfigArgs {
+    /// Solver to put in the configuration.
+    #[arg(long, value_name = "NAME")]
+    pub method: Option<String>,
+    /// Pipeline options.
+    #[command(flatten)]
+    pub pipeline: PipelineArgs,
+}

@@ -1,0 +1,158 @@
+//! `dfc eval MANIFEST`: every pair, every method, per-pair lines and per-dataset summaries.
+
+use std::collections::BTreeMap;
+use std::io::IsTerminal;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use dfc_core::io::manifest::{PairSpec, read_manifest};
+use dfc_core::metrics::{PoseError, pose_error, summarize};
+use dfc_core::{PointCloud, Registrar};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use serde_json::json;
+
+use crate::cli::{Cli, EvalArgs};
+use crate::output::timings_json;
+
+struct Outcome {
+    dataset: String,
+    method: String,
+    error: PoseError,
+    success: bool,
+    time_ms: f64,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
+}
+
+fn load_pair(p: &PairSpec) -> Result<(PointCloud, PointCloud)> {
+    let (s, t) = rayon::join(|| dfc_core::io::read_cloud(&p.source), || dfc_core::io::read_cloud(&p.target));
+    Ok((s.with_context(|| format!("pair {}", p.name))?, t.with_context(|| format!("pair {}", p.name))?))
+}
+
+/// Runs the command.
+pub fn run(cli: &Cli, args: &EvalArgs) -> Result<u8> {
+    let methods: Vec<_> = args
+        .methods
+        .iter()
+        .filter(|m| !m.trim().is_empty())
+        .map(|m| super::parse_method(m).map(|x| (m.trim().to_string(), x)))
+        .collect::<Result<_>>()?;
+    let base = super::build_config(cli, &args.pipeline)?;
+    let mut pairs = read_manifest(&args.manifest, args.fragments.as_deref())?;
+    if !args.datasets.is_empty() {
+        pairs.retain(|p| args.datasets.iter().any(|d| d == &p.dataset));
+    }
+    let is_gt_log = args.manifest.extension().is_some_and(|e| e == "log")
+        || (args.manifest.is_dir() && !args.manifest.join("pairs.tsv").is_file());
+    let missing: Vec<String> = if is_gt_log {
+        pairs.iter().filter(|p| !p.source.is_file() || !p.target.is_file()).map(|p| p.name.clone()).collect()
+    } else {
+        Vec::new()
+    };
+    if !missing.is_empty() {
+        eprintln!("dfc: skipping {} gt.log pairs whose fragments are missing (first: {})", missing.len(), missing[0]);
+        pairs.retain(|p| !missing.contains(&p.name));
+    }
+    if let Some(n) = args.limit {
+        pairs.truncate(n);
+    }
+    let total = (pairs.len() * methods.len()) as u64;
+    let bar = ProgressBar::with_draw_target(
+        Some(total),
+        if std::io::stderr().is_terminal() { ProgressDrawTarget::stderr() } else { ProgressDrawTarget::hidden() },
+    );
+    bar.set_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} pairs x methods, {elapsed} elapsed, ~{eta} left {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let mut outcomes: Vec<Outcome> = Vec::new();
+    if !cli.json {
+        println!(
+            "{:<28} {:<10} {:<10} {:>7} {:>9} {:>9} {:>9} {:>14}",
+            "pair", "dataset", "method", "result", "RE (deg)", "TE (m)", "time (ms)", "inliers"
+        );
+    }
+    for p in &pairs {
+        bar.set_message(p.name.clone());
+        let t = Instant::now();
+        let (source, target) = load_pair(p)?;
+        let load_ms = t.elapsed().as_secs_f64() * 1e3;
+        for (name, method) in &methods {
+            let mut config = base.clone();
+            config.solver.method = *method;
+            if args.pipeline.voxel_size_m.is_none() {
+                config.preprocess.voxel_size_m = Some(p.voxel_m);
+                if args.pipeline.inlier_threshold_m.is_none() {
+                    config.verify.inlier_threshold_m = None;
+                }
+            }
+            let r = Registrar::new(config)?.register(&source, &target).with_context(|| format!("pair {}", p.name))?;
+            let e = pose_error(&r.target_from_source, &p.target_from_source);
+            let success = e.success(p.re_max_deg, p.te_max_m);
+            let time_ms = r.timings.total_ms;
+            if cli.json {
+                let line = json!({"type": "pair", "data": {
+                    "name": p.name, "dataset": p.dataset, "method": name, "success": success,
+                    "verified": r.verified, "re_deg": e.rotation_deg, "te_m": e.translation_m,
+                    "time_ms": time_ms, "num_correspondences": r.num_correspondences,
+                    "num_inliers": r.num_inliers, "inlier_ratio": r.inlier_ratio, "fitness": r.fitness,
+                    "voxel_size_m": r.voxel_size_m, "inlier_threshold_m": r.inlier_threshold_m,
+                    "timings_ms": timings_json(&r, load_ms),
+                }});
+                bar.suspend(|| println!("{line}"));
+            } else {
+                let result = match (success, r.verified) {
+                    (true, true) => "ok",
+                    (true, false) => "ok?",
+                    (false, true) => "WRONG",
+                    (false, false) => "fail",
+                };
+                bar.suspend(|| {
+                    println!(
+                        "{:<28} {:<10} {:<10} {:>7} {:>9.3} {:>9.4} {:>9.1} {:>14}",
+                        p.name, p.dataset, name, result, e.rotation_deg, e.translation_m, time_ms,
+                        format!("{}/{}", r.num_inliers, r.num_correspondences)
+                    );
+                });
+            }
+            outcomes.push(Outcome { dataset: p.dataset.clone(), method: name.clone(), error: e, success, time_ms });
+            bar.inc(1);
+        }
+    }
+    bar.finish_and_clear();
+
+    // Summaries per (dataset, method), then per method over all datasets.
+    let mut groups: BTreeMap<(String, String), Vec<&Outcome>> = BTreeMap::new();
+    for o in &outcomes {
+        groups.entry((o.dataset.clone(), o.method.clone())).or_default().push(o);
+        groups.entry(("all".to_string(), o.method.clone())).or_default().push(o);
+    }
+    if !cli.json {
+        println!();
+        println!("{:<10} {:<10} {:>6} {:>8} {:>13} {:>11} {:>17}", "dataset", "method", "pairs", "recall", "mean RE (deg)", "mean TE (m)", "median time (ms)");
+    }
+    for ((dataset, method), os) in &groups {
+        let s = summarize(&os.iter().map(|o| (o.error, o.success)).collect::<Vec<_>>());
+        let med = median(os.iter().map(|o| o.time_ms).collect());
+        if cli.json {
+            println!("{}", json!({"type": "summary", "data": {
+                "dataset": dataset, "method": method, "pairs": s.pairs, "successes": s.successes,
+                "recall": s.recall, "mean_re_deg": s.mean_re_deg, "mean_te_m": s.mean_te_m, "median_time_ms": med,
+            }}));
+        } else {
+            let opt = |v: Option<f64>, d: usize| v.map_or_else(|| "-".to_string(), |x| format!("{x:.d$}"));
+            println!(
+                "{:<10} {:<10} {:>6} {:>7.1}% {:>13} {:>11} {:>17.1}",
+                dataset, method, s.pairs, 100.0 * s.recall, opt(s.mean_re_deg, 3), opt(s.mean_te_m, 4), med
+            );
+        }
+    }
+    Ok(0)
+}

@@ -1,0 +1,72 @@
+//! One module per subcommand, and the configuration layering they share:
+//! defaults <- preset <- config file <- flags.
+
+mod eval;
+mod register;
+
+use anyhow::{Context, Result};
+use dfc_core::Config;
+use dfc_core::config::Method;
+
+use crate::cli::{Cli, Command, PipelineArgs};
+
+/// Runs the parsed command; returns the exit code.
+pub fn run(cli: &Cli) -> Result<u8> {
+    if let Some(n) = cli.threads {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global()
+            .context("cannot set up the thread pool")?;
+    }
+    match &cli.command {
+        Command::Register(args) => register::run(cli, args),
+        Command::Eval(args) => eval::run(cli, args),
+        Command::Config(args) => {
+            let mut config = build_config(cli, &args.pipeline)?;
+            if let Some(m) = &args.method {
+                config.solver.method = m.parse()?;
+            }
+            print!("{}", config.to_toml()?);
+            Ok(0)
+        }
+    }
+}
+
+/// The configuration from the preset, the config file and the flags, in that order.
+pub fn build_config(cli: &Cli, p: &PipelineArgs) -> Result<Config> {
+    let mut config = match (&cli.config, &p.preset) {
+        (Some(path), _) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("cannot read the config file {}", path.display()))?;
+            let mut c = Config::from_toml(&text).with_context(|| format!("in the config file {}", path.display()))?;
+            if let Some(name) = &p.preset {
+                // A preset with a file: the preset's lengths, the file's everything else.
+                let preset = Config::preset(name)?;
+                c.preprocess.voxel_size_m = c.preprocess.voxel_size_m.or(preset.preprocess.voxel_size_m);
+                c.verify.inlier_threshold_m = c.verify.inlier_threshold_m.or(preset.verify.inlier_threshold_m);
+            }
+            c
+        }
+        (None, Some(name)) => Config::preset(name)?,
+        (None, None) => Config::default(),
+    };
+    if let Some(v) = p.voxel_size_m {
+        config.preprocess.voxel_size_m = Some(v);
+    }
+    if let Some(v) = p.inlier_threshold_m {
+        config.verify.inlier_threshold_m = Some(v);
+    }
+    if p.no_refine {
+        config.refine.enabled = false;
+    }
+    if let Some(s) = p.seed {
+        config.seed = s;
+    }
+    config.validate()?;
+    Ok(config)
+}
+
+/// Parses a method name, with the CLI's error.
+pub fn parse_method(name: &str) -> Result<Method> {
+    Ok(name.trim().parse::<Method>()?)
+}

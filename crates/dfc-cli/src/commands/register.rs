@@ -1,0 +1,87 @@
+//! `dfc register SOURCE TARGET`.
+
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use dfc_core::geometry::Transform;
+use dfc_core::metrics::pose_error;
+use dfc_core::{PointCloud, Registrar};
+use serde_json::json;
+
+use crate::cli::{Cli, RegisterArgs};
+use crate::output::{matrix_text, registration_json};
+
+/// Reads a ground-truth file: 16 numbers (a 4x4 matrix, row-major), any whitespace.
+pub fn read_gt(path: &Path) -> Result<Transform> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read the ground-truth file {}", path.display()))?;
+    let nums: Vec<f64> = text
+        .split_whitespace()
+        .map(|s| s.parse::<f64>().ok().filter(|v| v.is_finite()))
+        .collect::<Option<_>>()
+        .with_context(|| format!("the ground-truth file holds something that is not a number: {}", path.display()))?;
+    let Ok(m) = <[f64; 16]>::try_from(nums.as_slice()) else {
+        bail!("the ground-truth file holds {} numbers, expected 16 (a 4x4 matrix): {}", nums.len(), path.display());
+    };
+    Ok(Transform::from_row_major(&m))
+}
+
+/// Runs the command.
+pub fn run(cli: &Cli, args: &RegisterArgs) -> Result<u8> {
+    let mut config = super::build_config(cli, &args.pipeline)?;
+    if let Some(m) = &args.method {
+        config.solver.method = super::parse_method(m)?;
+    }
+    let gt = args.gt.as_deref().map(read_gt).transpose()?;
+    let registrar = Registrar::new(config)?;
+    let t = Instant::now();
+    let (source, target) = rayon::join(|| dfc_core::io::read_cloud(&args.source), || dfc_core::io::read_cloud(&args.target));
+    let (source, target) = (source?, target?);
+    let load_ms = t.elapsed().as_secs_f64() * 1e3;
+    let r = registrar.register(&source, &target)?;
+    if let Some(out) = &args.output {
+        let moved = PointCloud {
+            points: source.points.iter().map(|p| r.target_from_source.apply(*p)).collect(),
+            normals: source.normals.as_ref().map(|n| n.iter().map(|v| r.target_from_source.rotate(*v)).collect()),
+        };
+        dfc_core::io::write_ply(out, &moved)?;
+    }
+    let err = gt.map(|g| pose_error(&r.target_from_source, &g));
+    if cli.json {
+        let mut m = registration_json(&r, load_ms);
+        m.insert("source".into(), json!(args.source.display().to_string()));
+        m.insert("target".into(), json!(args.target.display().to_string()));
+        if let Some(e) = err {
+            m.insert("gt".into(), json!({"re_deg": e.rotation_deg, "te_m": e.translation_m}));
+        }
+        let mut obj = serde_json::Map::new();
+        obj.insert("type".into(), json!("registration"));
+        obj.extend(m);
+        println!("{}", serde_json::Value::Object(obj));
+    } else {
+        println!("target_from_source (p_target = T * p_source, metres):");
+        println!("{}", matrix_text(&r.target_from_source));
+        let status = if r.verified { "verified".to_string() } else { format!("NOT verified: {}", r.reason.as_deref().unwrap_or("")) };
+        println!(
+            "{status}; method {}, {} / {} inlier correspondences ({:.1} %), fitness {:.3}, voxel {} m{}, tau {} m",
+            r.method.name(),
+            r.num_inliers,
+            r.num_correspondences,
+            100.0 * r.inlier_ratio,
+            r.fitness,
+            r.voxel_size_m,
+            if r.voxel_auto { " (chosen from the clouds)" } else { "" },
+            r.inlier_threshold_m
+        );
+        let tm = &r.timings;
+        println!(
+            "time {:.0} ms (load {:.0}, downsample {:.0}, normals {:.0}, features {:.0}, matching {:.0}, solver {:.1}, refine {:.0}); {} + {} points after downsampling",
+            tm.total_ms, load_ms, tm.downsample_ms, tm.normals_ms, tm.features_ms, tm.matching_ms, tm.solver_ms, tm.refine_ms,
+            r.num_source_points, r.num_target_points
+        );
+        if let Some(e) = err {
+            println!("against ground truth: RE {:.3} deg, TE {:.4} m", e.rotation_deg, e.translation_m);
+        }
+    }
+    Ok(if r.verified { 0 } else { 1 })
+}
