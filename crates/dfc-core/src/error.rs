@@ -11,12 +11,12 @@ use std::path::PathBuf;
 #[non_exhaustive]
 pub enum Error {
     /// The operating system refused to open, read or write a file.
-    #[error("{source}: {}", path.display())]
+    #[error("cannot access the file ({error}): {}", path.display())]
     Io {
         /// The file concerned.
         path: PathBuf,
-        /// What the operating system said.
-        source: std::io::Error,
+        /// What the operating system said (kept out of the error chain: the message has it).
+        error: std::io::Error,
     },
     /// A file could be read but its content is not a valid point cloud in its format.
     #[error("{message}: {}", path.display())]
@@ -51,7 +51,7 @@ impl Error {
 
     /// Builds an [`Error::Io`] for `path`.
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Self::Io { path: path.into(), source }
+        Self::Io { path: path.into(), error: source }
     }
 }
 

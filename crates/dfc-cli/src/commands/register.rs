@@ -38,7 +38,9 @@ pub fn run(cli: &Cli, args: &RegisterArgs) -> Result<u8> {
     let (source, target) = rayon::join(|| dfc_core::io::read_cloud(&args.source), || dfc_core::io::read_cloud(&args.target));
     let (source, target) = (source?, target?);
     let load_ms = t.elapsed().as_secs_f64() * 1e3;
-    let r = registrar.register(&source, &target)?;
+    let r = registrar.register(&source, &target).with_context(|| {
+        format!("cannot register {} onto {}", args.source.display(), args.target.display())
+    })?;
     if let Some(out) = &args.output {
         let moved = PointCloud {
             points: source.points.iter().map(|p| r.target_from_source.apply(*p)).collect(),

@@ -1,0 +1,149 @@
+//! The real `dfc` binary, run in a temporary folder: outputs, exit codes, and bad input.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn dfc(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_dfc")).args(args).output().unwrap()
+}
+
+fn data(rel: &str) -> String {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tests/data").join(rel).display().to_string()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).to_string()
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).to_string()
+}
+
+#[test]
+fn register_demo_pair_plain_and_json() {
+    let (s, t, gt) = (data("demo/cloud_bin_1.ply"), data("demo/cloud_bin_0.ply"), data("demo/gt.txt"));
+    let o = dfc(&["register", &s, &t, "--preset", "indoor", "--gt", &gt]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(stdout(&o).contains("against ground truth: RE"), "{}", stdout(&o));
+
+    let o = dfc(&["register", &s, &t, "--preset", "indoor", "--gt", &gt, "--json"]);
+    assert_eq!(o.status.code(), Some(0));
+    let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+    assert_eq!(v["type"], "registration");
+    assert_eq!(v["verified"], true);
+    let m = v["target_from_source"].as_array().unwrap();
+    assert_eq!(m.len(), 4);
+    assert!(m.iter().all(|r| r.as_array().unwrap().len() == 4));
+    for key in ["fitness", "num_correspondences", "num_inliers", "voxel_size_m", "timings_ms"] {
+        assert!(!v[key].is_null(), "missing {key}");
+    }
+    assert!(v["gt"]["re_deg"].as_f64().unwrap() < 5.0);
+    assert!(v["gt"]["te_m"].as_f64().unwrap() < 0.1);
+}
+
+#[test]
+fn output_writes_the_aligned_source() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("aligned.ply");
+    let o = dfc(&["register", &data("demo/cloud_bin_1.ply"), &data("demo/cloud_bin_0.ply"), "--output", out.to_str().unwrap(), "--no-refine"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let aligned = dfc_core::io::read_cloud(&out).unwrap();
+    let source = dfc_core::io::read_cloud(data("demo/cloud_bin_1.ply")).unwrap();
+    assert_eq!(aligned.len(), source.len());
+}
+
+#[test]
+fn eval_demo_manifest_json_lines() {
+    let o = dfc(&["eval", &data("demo/pairs.tsv"), "--methods", "geometric,ransac", "--json"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let lines: Vec<serde_json::Value> = stdout(&o).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let pairs: Vec<_> = lines.iter().filter(|l| l["type"] == "pair").collect();
+    assert_eq!(pairs.len(), 2);
+    assert!(pairs.iter().all(|p| p["data"]["success"] == true));
+    assert!(lines.iter().any(|l| l["type"] == "summary" && l["data"]["dataset"] == "all" && l["data"]["recall"] == 1.0));
+}
+
+fn write(dir: &Path, name: &str, bytes: &[u8]) -> String {
+    let p = dir.join(name);
+    std::fs::write(&p, bytes).unwrap();
+    p.display().to_string()
+}
+
+/// Every bad input: exit code 2, one message naming the file, no panic.
+#[test]
+fn bad_input_exits_2_with_the_file_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let good = data("demo/cloud_bin_0.ply");
+    let mut header_only = b"ply\nformat binary_little_endian 1.0\nelement vertex 1000\nproperty float x\nproperty float y\nproperty float z\nend_header\n".to_vec();
+    header_only.extend_from_slice(&[0u8; 120]);
+    let cases: Vec<(String, &str)> = vec![
+        (d.join("missing.ply").display().to_string(), "missing.ply"),
+        (write(d, "empty.ply", b"ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\nproperty float y\nproperty float z\nend_header\n"), "no points"),
+        (write(d, "nan.xyz", b"0 0 0\n1 nan 0\n"), "non-finite"),
+        (write(d, "inf.xyz", b"0 0 0\n1 inf 0\n"), "non-finite"),
+        (write(d, "truncated_header.ply", b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\n"), "truncated_header.ply"),
+        (write(d, "truncated_body.ply", &header_only), "truncated_body.ply"),
+        (write(d, "absurd.ply", b"ply\nformat binary_little_endian 1.0\nelement vertex 4000000000\nproperty float x\nproperty float y\nproperty float z\nend_header\n\0\0\0\0"), "4000000000"),
+        (write(d, "text.ply", b"ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 0 0\n1 one 2\n"), "text.ply"),
+        (write(d, "garbage.ply", b"\x89PNG\r\n\x1a\n\0\0\0\rIHDR"), "garbage.ply"),
+        (write(d, "cloud.obj", b"v 0 0 0\n"), "unknown point-cloud format"),
+        (write(d, "tiny.xyz", b"0 0 0\n1 0 0\n0 1 0\n0 0 1\n"), "after downsampling"),
+    ];
+    for (path, needle) in &cases {
+        let o = dfc(&["register", path, &good, "--preset", "indoor"]);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{path}: {err}");
+        assert!(err.contains(needle), "{path}: expected `{needle}` in: {err}");
+        assert!(!err.contains("panicked"), "{path}: {err}");
+        let name = Path::new(path).file_name().unwrap().to_str().unwrap();
+        if !needle.contains("downsampling") {
+            assert!(err.contains(name), "{path}: the message must name the file: {err}");
+        }
+    }
+}
+
+#[test]
+fn bad_options_exit_2() {
+    let good = data("demo/cloud_bin_0.ply");
+    for args in [
+        vec!["register", &good, &good, "--preset", "underwater"],
+        vec!["register", &good, &good, "--method", "magic"],
+        vec!["register", &good, &good, "--voxel-size-m", "-1"],
+        vec!["register", &good],
+        vec!["eval", "/nonexistent/pairs.tsv"],
+    ] {
+        let o = dfc(&args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+        assert!(!stderr(&o).contains("panicked"));
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = write(dir.path(), "bad.toml", b"[solver]\nnum_seedz = 3\n");
+    let o = dfc(&["register", &good, &good, "--config", &cfg]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("num_seedz") && stderr(&o).contains("bad.toml"), "{}", stderr(&o));
+}
+
+#[test]
+fn unreliable_result_exits_1() {
+    // A plane registered to itself: any in-plane motion fits, so nothing can be verified.
+    let dir = tempfile::tempdir().unwrap();
+    let mut text = String::new();
+    for i in 0..10_000 {
+        text.push_str(&format!("{} {} 0\n", (i % 100) as f32 * 0.02, (i / 100) as f32 * 0.02));
+    }
+    let p = write(dir.path(), "plane.xyz", text.as_bytes());
+    let o = dfc(&["register", &p, &p, "--preset", "indoor", "--json"]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+    assert_eq!(v["verified"], false);
+    assert!(v["reason"].as_str().unwrap().contains("plane"));
+}
+
+#[test]
+fn config_prints_toml_that_reads_back() {
+    let o = dfc(&["config", "--preset", "outdoor"]);
+    assert_eq!(o.status.code(), Some(0));
+    let c = dfc_core::Config::from_toml(&stdout(&o)).unwrap();
+    assert_eq!(c.preprocess.voxel_size_m, Some(0.3));
+}
