@@ -9,6 +9,31 @@ use rayon::prelude::*;
 
 use crate::cloud::Correspondences;
 
+/// Runs `self.kernel(args)` compiled for AVX2 when the CPU has it, else for the baseline.
+/// (An AVX-512 tier measured no faster: LLVM keeps 256-bit vectors.)
+///
+/// The kernels are `#[inline(always)]`, so each copy is vectorised for its instruction set. FMA
+/// is deliberately not enabled: without it both copies perform the same IEEE operations in the
+/// same order, so results are bit-identical on every x86-64 CPU.
+macro_rules! simd_dispatch {
+    ($self:ident . $kernel:ident ( $($arg:expr),* )) => {{
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx2")]
+            fn avx2<T>(f: impl FnOnce() -> T) -> T {
+                f()
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU supports AVX2, checked on the line above.
+                #[allow(unsafe_code)]
+                let r = unsafe { avx2(|| $self.$kernel($($arg),*)) };
+                return r;
+            }
+        }
+        $self.$kernel($($arg),*)
+    }};
+}
+
 /// Correspondences as six coordinate arrays, for vectorised pair loops.
 #[derive(Debug, Clone)]
 pub struct SoaCorrespondences {
@@ -57,23 +82,50 @@ impl SoaCorrespondences {
     /// Uses `(a - b)^2 = a^2 + b^2 - 2 sqrt(a^2 b^2)`: one square root per pair instead of two.
     #[inline]
     pub fn row(&self, i: usize, inv_sigma2: f32, out: &mut [f32]) {
-        let (px, py, pz) = (self.sx[i], self.sy[i], self.sz[i]);
-        let (qx, qy, qz) = (self.tx[i], self.ty[i], self.tz[i]);
-        let n = self.len();
-        let (sx, sy, sz) = (&self.sx[..n], &self.sy[..n], &self.sz[..n]);
-        let (tx, ty, tz) = (&self.tx[..n], &self.ty[..n], &self.tz[..n]);
-        for j in 0..n {
-            let dx = sx[j] - px;
-            let dy = sy[j] - py;
-            let dz = sz[j] - pz;
-            let ex = tx[j] - qx;
-            let ey = ty[j] - qy;
-            let ez = tz[j] - qz;
-            let a2 = dx * dx + dy * dy + dz * dz;
-            let b2 = ex * ex + ey * ey + ez * ez;
-            let d2 = (a2 + b2 - 2.0 * (a2 * b2).sqrt()).max(0.0);
-            out[j] = (1.0 - d2 * inv_sigma2).max(0.0);
+        self.row_from(i, 0, inv_sigma2, out);
+    }
+
+    /// Inliers of the transform `m` (see [`crate::Transform::to_f32`]): the count of
+    /// correspondences with `||m x_i - y_i||^2 < tau2`, and the truncated score
+    /// `sum_i max(0, 1 - r_i^2 / tau2)`. Vectorised; summed in a fixed order.
+    #[must_use]
+    pub fn count_inliers(&self, m: &[[f32; 4]; 3], tau2: f32) -> (usize, f64) {
+        simd_dispatch!(self.count_kernel(m, tau2))
+    }
+
+    #[inline(always)]
+    fn count_kernel(&self, m: &[[f32; 4]; 3], tau2: f32) -> (usize, f64) {
+        const W: usize = 8;
+        let inv = 1.0 / tau2;
+        let residual2 = |x: f32, y: f32, z: f32, u: f32, v: f32, w: f32| {
+            let rx = m[0][0] * x + m[0][1] * y + m[0][2] * z + m[0][3] - u;
+            let ry = m[1][0] * x + m[1][1] * y + m[1][2] * z + m[1][3] - v;
+            let rz = m[2][0] * x + m[2][1] * y + m[2][2] * z + m[2][3] - w;
+            rx * rx + ry * ry + rz * rz
+        };
+        let mut counts = [0u32; W];
+        let mut scores = [0.0f32; W];
+        let chunks = self.sx.chunks_exact(W)
+            .zip(self.sy.chunks_exact(W))
+            .zip(self.sz.chunks_exact(W))
+            .zip(self.tx.chunks_exact(W))
+            .zip(self.ty.chunks_exact(W))
+            .zip(self.tz.chunks_exact(W));
+        for (((((x, y), z), u), v), w) in chunks {
+            for k in 0..W {
+                let r2 = residual2(x[k], y[k], z[k], u[k], v[k], w[k]);
+                counts[k] += u32::from(r2 < tau2);
+                scores[k] += (1.0 - r2 * inv).max(0.0);
+            }
         }
+        let mut count = counts.iter().map(|&c| c as usize).sum::<usize>();
+        let mut score = scores.iter().map(|&s| f64::from(s)).sum::<f64>();
+        for i in (self.len() / W * W)..self.len() {
+            let r2 = residual2(self.sx[i], self.sy[i], self.sz[i], self.tx[i], self.ty[i], self.tz[i]);
+            count += usize::from(r2 < tau2);
+            score += f64::from((1.0 - r2 * inv).max(0.0));
+        }
+        (count, score)
     }
 
     /// `c_ij` for one pair.
@@ -93,21 +145,142 @@ impl SoaCorrespondences {
     }
 
     /// The compatibility degree of every correspondence, `s_i = sum_j c_ij` (j != i): one power
-    /// iteration of spectral matching from the uniform vector. Rayon-parallel over rows; each row
-    /// is summed in a fixed order, so the result does not depend on the thread count.
+    /// iteration of spectral matching from the uniform vector.
+    ///
+    /// Only the upper triangle is evaluated (`c` is symmetric): blocks of rows run in parallel,
+    /// each adding its rows' sums and its column contributions into a private vector, and the
+    /// vectors are added in block order, so the result does not depend on the thread count.
     #[must_use]
     pub fn degrees(&self, inv_sigma2: f32) -> Vec<f32> {
+        const ROWS: usize = 64;
         let n = self.len();
-        (0..n)
+        let blocks = n.div_ceil(ROWS);
+        let partials: Vec<Vec<f32>> = (0..blocks)
             .into_par_iter()
-            .map_init(
-                || vec![0.0f32; n],
-                |row, i| {
-                    self.row(i, inv_sigma2, row);
-                    // The diagonal is 1: remove it.
-                    row.iter().sum::<f32>() - 1.0
-                },
-            )
-            .collect()
+            .map(|b| {
+                let rows = (b * ROWS)..((b + 1) * ROWS).min(n);
+                simd_dispatch!(self.degree_block(rows, inv_sigma2))
+            })
+            .collect();
+        let mut out = vec![0.0f32; n];
+        for p in &partials {
+            for (o, v) in out.iter_mut().zip(p) {
+                *o += *v;
+            }
+        }
+        out
+    }
+
+    /// Row sums of the upper triangle for `rows`, and their column contributions. (Two
+    /// vectorised passes per row; a fused single pass measured 4x slower: it did not vectorise.)
+    #[inline(always)]
+    fn degree_block(&self, rows: std::ops::Range<usize>, inv_sigma2: f32) -> Vec<f32> {
+        let n = self.len();
+        let mut acc = vec![0.0f32; n];
+        let mut row = vec![0.0f32; n];
+        for i in rows {
+            let tail = &mut row[i + 1..];
+            self.row_kernel(i, i + 1, inv_sigma2, tail);
+            acc[i] += sum_lanes(tail);
+            for (a, v) in acc[i + 1..].iter_mut().zip(tail.iter()) {
+                *a += *v;
+            }
+        }
+        acc
+    }
+
+    /// Writes `c_ij` for `j` in `start..start + out.len()` into `out`.
+    pub fn row_from(&self, i: usize, start: usize, inv_sigma2: f32, out: &mut [f32]) {
+        simd_dispatch!(self.row_kernel(i, start, inv_sigma2, out));
+    }
+
+    #[inline(always)]
+    fn row_kernel(&self, i: usize, start: usize, inv_sigma2: f32, out: &mut [f32]) {
+        let (px, py, pz) = (self.sx[i], self.sy[i], self.sz[i]);
+        let (qx, qy, qz) = (self.tx[i], self.ty[i], self.tz[i]);
+        let end = start + out.len();
+        let (sx, sy, sz) = (&self.sx[start..end], &self.sy[start..end], &self.sz[start..end]);
+        let (tx, ty, tz) = (&self.tx[start..end], &self.ty[start..end], &self.tz[start..end]);
+        for j in 0..out.len() {
+            let dx = sx[j] - px;
+            let dy = sy[j] - py;
+            let dz = sz[j] - pz;
+            let ex = tx[j] - qx;
+            let ey = ty[j] - qy;
+            let ez = tz[j] - qz;
+            let a2 = dx * dx + dy * dy + dz * dz;
+            let b2 = ex * ex + ey * ey + ez * ez;
+            let d2 = (a2 + b2 - 2.0 * (a2 * b2).sqrt()).max(0.0);
+            out[j] = (1.0 - d2 * inv_sigma2).max(0.0);
+        }
+    }
+}
+
+/// Sum of `v` over eight interleaved lanes (vectorisable, and always in the same order).
+#[inline(always)]
+#[must_use]
+pub fn sum_lanes(v: &[f32]) -> f32 {
+    let mut lanes = [0.0f32; 8];
+    let chunks = v.chunks_exact(8);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for k in 0..8 {
+            lanes[k] += c[k];
+        }
+    }
+    let mut s = ((lanes[0] + lanes[4]) + (lanes[1] + lanes[5])) + ((lanes[2] + lanes[6]) + (lanes[3] + lanes[7]));
+    for x in rest {
+        s += x;
+    }
+    s
+}
+
+/// Dot product over eight interleaved lanes.
+#[inline(always)]
+#[must_use]
+pub fn dot_lanes(a: &[f32], b: &[f32]) -> f32 {
+    let mut lanes = [0.0f32; 8];
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let ca = a.chunks_exact(8);
+    let cb = b.chunks_exact(8);
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for k in 0..8 {
+            lanes[k] += x[k] * y[k];
+        }
+    }
+    let mut s = ((lanes[0] + lanes[4]) + (lanes[1] + lanes[5])) + ((lanes[2] + lanes[6]) + (lanes[3] + lanes[7]));
+    for (x, y) in ra.iter().zip(rb) {
+        s += x * y;
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::solver::consistency::tests::noisy_problem;
+
+    #[test]
+    fn degrees_equal_the_full_matrix_row_sums() {
+        let (c, _) = noisy_problem(5, 700, 0.2);
+        let soa = SoaCorrespondences::new(&c);
+        let d = soa.degrees(100.0);
+        let mut row = vec![0.0f32; soa.len()];
+        for i in [0usize, 1, 63, 64, 65, 350, 699] {
+            soa.row(i, 100.0, &mut row);
+            let want: f64 = row.iter().map(|&v| f64::from(v)).sum::<f64>() - 1.0;
+            assert!((f64::from(d[i]) - want).abs() < 1e-3 * want.max(1.0), "{i}: {} vs {want}", d[i]);
+        }
+        let d1 = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap().install(|| soa.degrees(100.0));
+        assert_eq!(d, d1);
+    }
+
+    #[test]
+    fn lane_sums() {
+        let v: Vec<f32> = (0..37).map(|i| i as f32).collect();
+        assert_eq!(sum_lanes(&v), 666.0);
+        assert_eq!(dot_lanes(&v, &v), (0..37).map(|i| (i * i) as f32).sum::<f32>());
     }
 }

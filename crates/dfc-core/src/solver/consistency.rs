@@ -16,9 +16,9 @@
 use rayon::prelude::*;
 
 use super::SolverResult;
-use super::compatibility::SoaCorrespondences;
+use super::compatibility::{SoaCorrespondences, dot_lanes};
 use super::svd::weighted_procrustes;
-use super::verify::{count_inliers, inlier_mask};
+use super::verify::inlier_mask;
 use crate::cloud::Correspondences;
 use crate::geometry::Transform;
 
@@ -42,31 +42,31 @@ pub struct ConsistencyParams {
 }
 
 /// Principal eigenvector of a symmetric non-negative `n x n` matrix (row-major) by power
-/// iteration from the uniform vector; unit length, non-negative.
+/// iteration from the uniform vector, in f32 (the weights need no more); unit length,
+/// non-negative. Stops early once the vector moves by less than 1e-6 (L1).
 #[must_use]
 pub fn principal_vector(m: &[f32], n: usize, iterations: usize) -> Vec<f64> {
-    let mut v = vec![1.0 / (n as f64).sqrt(); n];
-    let mut next = vec![0.0f64; n];
+    let mut v = vec![1.0 / (n as f32).sqrt(); n];
+    let mut next = vec![0.0f32; n];
     for _ in 0..iterations {
         for (i, out) in next.iter_mut().enumerate() {
-            let row = &m[i * n..(i + 1) * n];
-            *out = row.iter().zip(&v).map(|(a, b)| f64::from(*a) * b).sum();
+            *out = dot_lanes(&m[i * n..(i + 1) * n], &v);
         }
-        let norm = next.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let norm = dot_lanes(&next, &next).sqrt();
         if norm == 0.0 {
             break;
         }
-        let mut delta = 0.0;
+        let mut delta = 0.0f32;
         for (a, b) in v.iter_mut().zip(&next) {
             let nb = b / norm;
             delta += (*a - nb).abs();
             *a = nb;
         }
-        if delta < 1e-9 {
+        if delta < 1e-6 {
             break;
         }
     }
-    v
+    v.into_iter().map(f64::from).collect()
 }
 
 /// Runs the solver. Returns `None` when there are fewer than three correspondences.
@@ -81,26 +81,23 @@ pub fn solve(c: &Correspondences, p: &ConsistencyParams) -> Option<SolverResult>
     let scores = soa.degrees(inv_sigma2);
     let seeds = select_seeds(c, &scores, p.num_seeds, p.nms_radius_m);
     let k = p.k.min(n - 1).max(2);
+    let tau2 = (p.inlier_threshold_m * p.inlier_threshold_m) as f32;
 
     // One hypothesis per seed, in seed order.
     let hypotheses: Vec<Option<(Transform, usize, f64)>> = seeds
         .par_iter()
         .map_init(
-            || (vec![0.0f32; n], Vec::<u32>::with_capacity(n)),
-            |(row, order), &s| {
+            || (vec![0.0f32; n], Vec::<(f32, u32)>::with_capacity(k + 1)),
+            |(row, top), &s| {
                 soa.row(s as usize, inv_sigma2, row);
-                order.clear();
-                order.extend((0..n as u32).filter(|&j| j != s && row[j as usize] > 0.0));
-                if order.len() < 2 {
+                row[s as usize] = 0.0;
+                top_k(row, k, top);
+                if top.len() < 2 {
                     return None;
                 }
-                let take = k.min(order.len());
-                order.select_nth_unstable_by(take - 1, |&a, &b| {
-                    row[b as usize].total_cmp(&row[a as usize]).then(a.cmp(&b))
-                });
-                let mut local: Vec<u32> = Vec::with_capacity(take + 1);
+                let mut local: Vec<u32> = Vec::with_capacity(top.len() + 1);
                 local.push(s);
-                local.extend_from_slice(&order[..take]);
+                local.extend(top.iter().map(|&(_, j)| j));
                 local[1..].sort_unstable();
                 let m = local.len();
                 let mut mat = vec![0.0f32; m * m];
@@ -113,7 +110,7 @@ pub fn solve(c: &Correspondences, p: &ConsistencyParams) -> Option<SolverResult>
                 }
                 let w = principal_vector(&mat, m, p.power_iterations);
                 let t = weighted_procrustes(&c.source, &c.target, &local, &w)?;
-                let (count, score) = count_inliers(c, &t, p.inlier_threshold_m);
+                let (count, score) = soa.count_inliers(&t.to_f32(), tau2);
                 Some((t, count, score))
             },
         )
@@ -130,7 +127,7 @@ pub fn solve(c: &Correspondences, p: &ConsistencyParams) -> Option<SolverResult>
         }
     }
     let (mut t, mut count, mut score) = best?;
-    (t, count, score) = refine(c, t, count, score, p);
+    (t, count, score) = refine(c, &soa, t, count, score, p);
     let _ = score;
     Some(SolverResult {
         target_from_source: t,
@@ -140,9 +137,45 @@ pub fn solve(c: &Correspondences, p: &ConsistencyParams) -> Option<SolverResult>
     })
 }
 
+/// The `k` largest positive entries of `row` as `(value, index)`, unordered; among equal values
+/// the lower index wins. One pass with a small buffer: far cheaper than sorting the row.
+fn top_k(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) {
+    top.clear();
+    let mut min_val = 0.0f32;
+    let mut min_pos = 0usize;
+    for (j, &v) in row.iter().enumerate() {
+        if v <= min_val && (top.len() == k || v <= 0.0) {
+            continue;
+        }
+        if top.len() < k {
+            top.push((v, j as u32));
+            if top.len() == k {
+                (min_pos, min_val) = weakest(top);
+            }
+        } else {
+            top[min_pos] = (v, j as u32);
+            (min_pos, min_val) = weakest(top);
+        }
+    }
+}
+
+/// Position and value of the entry to evict first: the smallest value, the highest index among
+/// equal values.
+fn weakest(top: &[(f32, u32)]) -> (usize, f32) {
+    let mut pos = 0;
+    for (i, e) in top.iter().enumerate() {
+        let w = top[pos];
+        if e.0 < w.0 || (e.0 == w.0 && e.1 > w.1) {
+            pos = i;
+        }
+    }
+    (pos, top[pos].0)
+}
+
 /// Iteratively reweighted least squares on the inliers of `t`.
 fn refine(
     c: &Correspondences,
+    soa: &SoaCorrespondences,
     mut t: Transform,
     mut count: usize,
     mut score: f64,
@@ -167,7 +200,7 @@ fn refine(
         let Some(next) = weighted_procrustes(&c.source, &c.target, &idx, &w) else {
             break;
         };
-        let (nc, ns) = count_inliers(c, &next, tau);
+        let (nc, ns) = soa.count_inliers(&next.to_f32(), tau2 as f32);
         if nc < count || (nc == count && ns <= score) {
             break;
         }
@@ -320,6 +353,23 @@ pub(crate) mod tests {
             }
         }
         (Correspondences::from_points(s, t).unwrap(), truth)
+    }
+
+    #[test]
+    fn top_k_matches_sorting() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        for _ in 0..50 {
+            let row: Vec<f32> = (0..300).map(|_| f32::from(rng.random_range(0u8..20)) / 10.0 - 0.5).collect();
+            let mut top = Vec::new();
+            top_k(&row, 40, &mut top);
+            let mut got: Vec<u32> = top.iter().map(|t| t.1).collect();
+            got.sort_unstable();
+            let mut want: Vec<u32> = (0..300u32).filter(|&j| row[j as usize] > 0.0).collect();
+            want.sort_by(|&a, &b| row[b as usize].total_cmp(&row[a as usize]).then(a.cmp(&b)));
+            want.truncate(40);
+            want.sort_unstable();
+            assert_eq!(got, want);
+        }
     }
 
     #[test]
