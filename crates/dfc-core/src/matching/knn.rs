@@ -82,9 +82,17 @@ impl PointIndex {
 /// Dimension of an FPFH descriptor.
 pub const FPFH_DIM: usize = 33;
 
-/// A k-d tree over 33-bin FPFH descriptors.
+/// A k-d tree over 33-bin FPFH descriptors, built in the descriptors' principal axes.
+///
+/// FPFH bins are strongly correlated (each 11-bin block sums to a constant), which defeats a k-d
+/// tree's axis-aligned splits in the raw coordinates. An orthogonal change of basis preserves
+/// Euclidean distances, so rotating the descriptors (and each query) into their principal axes
+/// gives the same nearest neighbours (up to float rounding) while the splits follow the variance.
 pub struct FeatureIndex {
     tree: Option<ImmutableKdTree<f32, FPFH_DIM>>,
+    /// Rows: principal axes, by decreasing variance.
+    basis: Vec<[f32; FPFH_DIM]>,
+    mean: [f32; FPFH_DIM],
 }
 
 impl std::fmt::Debug for FeatureIndex {
@@ -93,25 +101,95 @@ impl std::fmt::Debug for FeatureIndex {
     }
 }
 
+/// Mean and principal axes of (an evenly strided sample of at most 2048 of) the features. Any
+/// orthogonal basis keeps distances exact; the sample only has to find the main directions.
+fn principal_basis(all: &[[f32; FPFH_DIM]]) -> ([f32; FPFH_DIM], Vec<[f32; FPFH_DIM]>) {
+    let stride = all.len().div_ceil(2048).max(1);
+    let features: Vec<[f32; FPFH_DIM]> = all.iter().step_by(stride).copied().collect();
+    let features = &features[..];
+    let n = features.len().max(1) as f64;
+    let mut mean = [0.0f64; FPFH_DIM];
+    for f in features {
+        for k in 0..FPFH_DIM {
+            mean[k] += f64::from(f[k]);
+        }
+    }
+    mean = mean.map(|m| m / n);
+    let mut cov = faer::Mat::<f64>::zeros(FPFH_DIM, FPFH_DIM);
+    for f in features {
+        let d: Vec<f64> = (0..FPFH_DIM).map(|k| f64::from(f[k]) - mean[k]).collect();
+        for r in 0..FPFH_DIM {
+            for c in r..FPFH_DIM {
+                cov[(r, c)] += d[r] * d[c];
+            }
+        }
+    }
+    for r in 0..FPFH_DIM {
+        for c in 0..r {
+            cov[(r, c)] = cov[(c, r)];
+        }
+    }
+    let identity = || (0..FPFH_DIM).map(|r| {
+        let mut row = [0.0f32; FPFH_DIM];
+        row[r] = 1.0;
+        row
+    }).collect::<Vec<_>>();
+    let basis = match cov.self_adjoint_eigen(faer::Side::Upper) {
+        Ok(e) => {
+            let u = e.U();
+            // Eigenvalues ascend: take the axes from the largest down.
+            (0..FPFH_DIM)
+                .rev()
+                .map(|c| {
+                    let mut row = [0.0f32; FPFH_DIM];
+                    for (r, v) in row.iter_mut().enumerate() {
+                        *v = u[(r, c)] as f32;
+                    }
+                    row
+                })
+                .collect()
+        }
+        Err(_) => identity(),
+    };
+    (mean.map(|m| m as f32), basis)
+}
+
 impl FeatureIndex {
     /// Builds the index.
     ///
     /// # Errors
     /// [`Error::InvalidInput`] if kiddo refuses the features.
     pub fn new(features: &[[f32; FPFH_DIM]]) -> Result<Self> {
+        let (mean, basis) = principal_basis(features);
+        let mut index = Self { tree: None, basis, mean };
         if features.is_empty() {
-            return Ok(Self { tree: None });
+            return Ok(index);
         }
-        let tree = ImmutableKdTree::new_from_slice(features)
-            .map_err(|e| Error::InvalidInput(format!("cannot index features: {e:?}")))?;
-        Ok(Self { tree: Some(tree) })
+        let rotated: Vec<[f32; FPFH_DIM]> = features.iter().map(|f| index.rotate(f)).collect();
+        index.tree = Some(
+            ImmutableKdTree::new_from_slice(&rotated)
+                .map_err(|e| Error::InvalidInput(format!("cannot index features: {e:?}")))?,
+        );
+        Ok(index)
+    }
+
+    fn rotate(&self, f: &[f32; FPFH_DIM]) -> [f32; FPFH_DIM] {
+        let mut d = [0.0f32; FPFH_DIM];
+        for k in 0..FPFH_DIM {
+            d[k] = f[k] - self.mean[k];
+        }
+        let mut out = [0.0f32; FPFH_DIM];
+        for (o, axis) in out.iter_mut().zip(&self.basis) {
+            *o = axis.iter().zip(&d).map(|(a, b)| a * b).sum();
+        }
+        out
     }
 
     /// The nearest descriptor: `(index, squared distance)`.
     #[must_use]
     pub fn nearest(&self, q: &[f32; FPFH_DIM]) -> Option<(u32, f32)> {
         let tree = self.tree.as_ref()?;
-        let r = tree.query(q).nearest_one::<SquaredEuclidean<f32>>().execute();
+        let r = tree.query(&self.rotate(q)).nearest_one::<SquaredEuclidean<f32>>().execute();
         Some((r.item, r.distance))
     }
 }
