@@ -1,5 +1,5 @@
-//! dfc's FPFH against Open3D's on the same points and normals (tests/data/fpfh_golden, made once
-//! with Open3D 0.20 by scripts/make_fpfh_golden.py). Prints the per-bin differences.
+//! dfc's FPFH against `Open3D`'s on the same points and normals (`tests/data/fpfh_golden`, made once
+//! with `Open3D` 0.20 by `scripts/make_fpfh_golden.py`). Prints the per-bin differences.
 
 use dfc_core::features::compute_fpfh;
 use dfc_core::matching::PointIndex;

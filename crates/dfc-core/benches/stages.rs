@@ -67,6 +67,9 @@ fn stages(c: &mut Criterion) {
     g.bench_function("compatibility_degrees", |b| b.iter(|| soa.degrees(100.0)));
     let mut row = vec![0.0f32; soa.len()];
     g.bench_function("compatibility_row", |b| b.iter(|| soa.row(black_box(7), 100.0, &mut row)));
+    soa.row(7, 100.0, &mut row);
+    let mut top = Vec::new();
+    g.bench_function("top_k_40", |b| b.iter(|| consistency::top_k(black_box(&row), 40, &mut top)));
     let m34 = dfc_core::geometry::Transform::IDENTITY.to_f32();
     g.bench_function("count_inliers", |b| b.iter(|| soa.count_inliers(black_box(&m34), 0.01)));
     g.bench_function("local_matrix_41", |b| b.iter(|| {

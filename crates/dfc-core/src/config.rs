@@ -136,7 +136,7 @@ impl std::str::FromStr for Method {
 pub struct SolverConfig {
     /// The estimator. Default `geometric`.
     pub method: Method,
-    /// Consistency solver: seeds N_S. Default 200.
+    /// Consistency solver: seeds `N_S`. Default 200.
     pub num_seeds: usize,
     /// Consistency solver: correspondences per seed, k. Default 40.
     pub k: usize,
@@ -226,7 +226,7 @@ impl Default for RefineConfig {
 pub const PRESETS: [&str; 3] = ["indoor", "outdoor", "object"];
 
 impl Config {
-    /// A built-in preset: `indoor` (RGB-D fragments: voxel 0.05 m, tau 0.10 m), `outdoor` (LiDAR
+    /// A built-in preset: `indoor` (RGB-D fragments: voxel 0.05 m, tau 0.10 m), `outdoor` (`LiDAR`
     /// sweeps: voxel 0.30 m, tau 0.60 m) or `object` (small scanned objects: voxel chosen from
     /// the clouds for about 5000 points, tau 2 voxels).
     ///

@@ -8,7 +8,7 @@
 //! 1. [`io`]: read PLY / PCD / XYZ / NPY clouds.
 //! 2. [`geometry::voxel_down`]: one point per occupied voxel.
 //! 3. [`geometry::estimate_normals`]: PCA normals, oriented by a rigid-invariant rule.
-//! 4. [`features::compute_fpfh`]: 33-bin FPFH descriptors (Open3D's definition).
+//! 4. [`features::compute_fpfh`]: 33-bin FPFH descriptors (`Open3D`'s definition).
 //! 5. [`matching::match_features`]: nearest neighbours in descriptor space -> correspondences.
 //! 6. [`solver`]: a robust estimator on the correspondences: the learning-free consistency solver
 //!    (seeds, local consistency matrices, principal vectors, weighted SVD, verification) or RANSAC.

@@ -47,7 +47,7 @@ pub struct Registration {
     /// Why it did not, when it did not.
     pub reason: Option<String>,
     /// Fraction of the downsampled source points with a target point within the inlier
-    /// threshold after alignment (Open3D's `fitness`).
+    /// threshold after alignment (`Open3D`'s `fitness`).
     pub fitness: f64,
     /// RMS distance of those points to their nearest target points, metres.
     pub rmse_m: f64,

@@ -85,5 +85,5 @@ pub fn run(cli: &Cli, args: &RegisterArgs) -> Result<u8> {
             println!("against ground truth: RE {:.3} deg, TE {:.4} m", e.rotation_deg, e.translation_m);
         }
     }
-    Ok(if r.verified { 0 } else { 1 })
+    Ok(u8::from(!r.verified))
 }

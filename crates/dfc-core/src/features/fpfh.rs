@@ -1,5 +1,5 @@
 //! Fast Point Feature Histograms (Rusu, Blodow and Beetz, ICRA 2009), 33 bins, with exactly the
-//! definition Open3D uses (`ComputeFPFHFeature`), so that descriptors agree bin for bin:
+//! definition `Open3D` uses (`ComputeFPFHFeature`), so that descriptors agree bin for bin:
 //!
 //! 1. Neighbours of a point: its `max_neighbors` nearest points within `radius_m`, the point
 //!    itself first.
@@ -38,7 +38,7 @@ fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 }
 
-/// The pair feature `(alpha, phi, theta)` of Open3D's `ComputePairFeatures`, or `None` where it
+/// The pair feature `(alpha, phi, theta)` of `Open3D`'s `ComputePairFeatures`, or `None` where it
 /// is undefined (coincident points, or a normal parallel to the joining line).
 #[inline]
 fn pair_features(p1: [f64; 3], n1: [f64; 3], p2: [f64; 3], n2: [f64; 3]) -> Option<[f64; 3]> {

@@ -1,9 +1,9 @@
 //! Normal estimation by PCA over neighbours, with a rigid-motion-invariant orientation rule.
 //!
 //! For each point, the neighbours are its `max_neighbors` nearest points within `radius_m` (the
-//! point itself included), as Open3D's hybrid search; the normal is the eigenvector of their
+//! point itself included), as `Open3D`'s hybrid search; the normal is the eigenvector of their
 //! covariance with the smallest eigenvalue. Points with fewer than three neighbours get `(0, 0, 1)`,
-//! as in Open3D.
+//! as in `Open3D`.
 //!
 //! Orientation: PCA gives a normal only up to sign. The default rule, [`NormalOrientation::TowardsCentroid`],
 //! flips each normal to point towards the centroid of the whole cloud. It depends only on the
@@ -28,7 +28,7 @@ pub enum NormalOrientation {
     TowardsCentroid,
     /// Towards a fixed viewpoint, in the cloud's frame, metres.
     TowardsPoint([f64; 3]),
-    /// Keep the sign PCA returns (as Open3D does without orientation).
+    /// Keep the sign PCA returns (as `Open3D` does without orientation).
     None,
 }
 

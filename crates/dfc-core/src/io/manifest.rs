@@ -159,7 +159,7 @@ pub fn read_gt_log(gt_log: &Path, fragments: &Path) -> Result<Vec<PairSpec>> {
         .map(|(i, l)| (i + 1, l))
         .filter(|(_, l)| !l.trim().is_empty())
         .collect();
-    if lines.len() % 5 != 0 {
+    if !lines.len().is_multiple_of(5) {
         return Err(Error::format(gt_log, format!("{} non-empty lines; gt.log records are 5 lines each", lines.len())));
     }
     let mut pairs = Vec::new();

@@ -150,7 +150,7 @@ mod tests {
     fn npy(version: u8, dict: &str, data: &[u8]) -> Vec<u8> {
         let pre = if version == 1 { 10 } else { 12 };
         let mut header = dict.to_owned();
-        while (pre + header.len() + 1) % 64 != 0 {
+        while !(pre + header.len() + 1).is_multiple_of(64) {
             header.push(' ');
         }
         header.push('\n');

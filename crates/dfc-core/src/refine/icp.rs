@@ -1,4 +1,4 @@
-//! Iterative closest point, point-to-point (Besl & McKay 1992) or point-to-plane (Chen & Medioni
+//! Iterative closest point, point-to-point (Besl & `McKay` 1992) or point-to-plane (Chen & Medioni
 //! 1991), from an initial `target_from_source`.
 //!
 //! Each iteration pairs every source point with its nearest target point within

@@ -25,7 +25,7 @@ use crate::geometry::Transform;
 /// Parameters of the consistency solver.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ConsistencyParams {
-    /// Seeds (hypotheses), N_S.
+    /// Seeds (hypotheses), `N_S`.
     pub num_seeds: usize,
     /// Neighbours per seed in its local consistency matrix.
     pub k: usize,
@@ -139,7 +139,7 @@ pub fn solve(c: &Correspondences, p: &ConsistencyParams) -> Option<SolverResult>
 
 /// The `k` largest positive entries of `row` as `(value, index)`, unordered; among equal values
 /// the lower index wins. One pass with a small buffer: far cheaper than sorting the row.
-fn top_k(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) {
+pub fn top_k(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) {
     top.clear();
     let mut min_val = 0.0f32;
     let mut min_pos = 0usize;

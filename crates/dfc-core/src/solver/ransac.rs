@@ -1,10 +1,10 @@
-//! RANSAC on correspondences, the classic baseline (as Open3D's
+//! RANSAC on correspondences, the classic baseline (as `Open3D`'s
 //! `registration_ransac_based_on_feature_matching`): sample three correspondences, reject the
 //! sample unless its edge lengths agree within a ratio, fit by Procrustes, count inliers; stop at
 //! `max_iterations` or when `confidence` says another all-inlier sample is unlikely to be missed.
 //!
 //! Deterministic whatever the thread count: iterations are drawn in fixed chunks, chunk `c`
-//! from a ChaCha8 stream `c` of the seed, and chunks are evaluated in batches of fixed size; the
+//! from a `ChaCha8` stream `c` of the seed, and chunks are evaluated in batches of fixed size; the
 //! best hypothesis wins by (inliers, score, lowest iteration number).
 
 use rand::{Rng, SeedableRng};
@@ -25,7 +25,7 @@ pub struct RansacParams {
     pub max_iterations: usize,
     /// Stop early once the probability of having drawn an all-inlier sample reaches this.
     pub confidence: f64,
-    /// Edge-length similarity a sample needs (ratio of shorter to longer, 0.9 in Open3D).
+    /// Edge-length similarity a sample needs (ratio of shorter to longer, 0.9 in `Open3D`).
     pub edge_ratio: f64,
     /// Inlier threshold tau, metres.
     pub inlier_threshold_m: f64,
