@@ -1,4 +1,7 @@
 //! Command-line arguments (clap derive).
+//!
+//! Doc comments here are the `--help` text users read, so Markdown backticks stay out of them.
+#![allow(clippy::doc_markdown)]
 
 use std::path::PathBuf;
 
@@ -34,6 +37,9 @@ pub enum Command {
     /// Run every pair of a benchmark manifest and print recall, errors and times.
     #[command(after_help = "Examples:\n  dfc eval tests/data/demo/pairs.tsv\n  dfc eval ../shared/data/real/pairs.tsv --methods geometric,ransac\n  dfc eval 3DMatch/7-scenes-redkitchen/gt.log --fragments fragments/7-scenes-redkitchen --json")]
     Eval(EvalArgs),
+    /// Run the robust solver on correspondences you bring (N x 6: source xyz, target xyz).
+    #[command(after_help = "Examples:\n  dfc solve matches.npy --inlier-threshold-m 0.1\n  dfc solve matches.txt --inlier-threshold-m 0.6 --method ransac --json")]
+    Solve(SolveArgs),
     /// Print the configuration (defaults, a preset, or a config file with flags applied) as TOML.
     #[command(after_help = "Example:\n  dfc config --preset outdoor > outdoor.toml")]
     Config(ConfigArgs),
@@ -75,6 +81,10 @@ pub struct RegisterArgs {
     /// Ground truth `target_from_source` (16 numbers, row-major): print RE and TE against it.
     #[arg(long, value_name = "FILE")]
     pub gt: Option<PathBuf>,
+    /// Write the FPFH correspondences the solver saw as an (N, 6) float32 .npy (source xyz,
+    /// target xyz), for `dfc solve`, other tools, or training.
+    #[arg(long, value_name = "FILE.npy")]
+    pub save_correspondences: Option<PathBuf>,
     /// Pipeline options.
     #[command(flatten)]
     pub pipeline: PipelineArgs,
@@ -102,6 +112,25 @@ pub struct EvalArgs {
     pub pipeline: PipelineArgs,
 }
 
+/// `dfc solve`.
+#[derive(Debug, Args)]
+pub struct SolveArgs {
+    /// Correspondences: an (N, 6) float .npy, or text with six numbers per line.
+    pub correspondences: PathBuf,
+    /// Inlier threshold tau, metres (10 cm for indoor scans, 60 cm for outdoor ones).
+    #[arg(long, value_name = "METRES")]
+    pub inlier_threshold_m: f64,
+    /// Solver: geometric (learning-free consistency) or ransac.
+    #[arg(long, value_name = "NAME")]
+    pub method: Option<String>,
+    /// Ground truth `target_from_source` (16 numbers, row-major): print RE and TE against it.
+    #[arg(long, value_name = "FILE")]
+    pub gt: Option<PathBuf>,
+    /// Seed of every random choice.
+    #[arg(long)]
+    pub seed: Option<u64>,
+}
+
 /// `dfc config`.
 #[derive(Debug, Args)]
 pub struct ConfigArgs {
@@ -112,3 +141,4 @@ pub struct ConfigArgs {
     #[command(flatten)]
     pub pipeline: PipelineArgs,
 }
+

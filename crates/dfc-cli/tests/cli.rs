@@ -147,3 +147,22 @@ fn config_prints_toml_that_reads_back() {
     let c = dfc_core::Config::from_toml(&stdout(&o)).unwrap();
     assert_eq!(c.preprocess.voxel_size_m, Some(0.3));
 }
+
+#[test]
+fn save_correspondences_then_solve_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let npy = dir.path().join("corr.npy");
+    let o = dfc(&["register", &data("demo/cloud_bin_1.ply"), &data("demo/cloud_bin_0.ply"), "--preset", "indoor", "--save-correspondences", npy.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    for method in ["geometric", "ransac"] {
+        let o = dfc(&["solve", npy.to_str().unwrap(), "--inlier-threshold-m", "0.1", "--method", method, "--gt", &data("demo/gt.txt"), "--json"]);
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+        let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+        assert!(v["gt"]["re_deg"].as_f64().unwrap() < 5.0, "{v}");
+        assert!(v["num_inliers"].as_u64().unwrap() > 100);
+    }
+    let bad = write(dir.path(), "bad.txt", b"1 2 3\n");
+    let o = dfc(&["solve", &bad, "--inlier-threshold-m", "0.1"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("bad.txt") && stderr(&o).contains("expected 6"), "{}", stderr(&o));
+}

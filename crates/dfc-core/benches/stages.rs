@@ -97,5 +97,43 @@ fn stages(c: &mut Criterion) {
     let _ = PointCloud::default();
 }
 
-criterion_group!(benches, stages);
+/// Correspondences with a known motion: a fraction `inlier_ratio` with 1 cm noise, the rest
+/// uniform in a 6 m cube (a 3DMatch-like scale).
+fn synthetic(n: usize, inlier_ratio: f64, seed: u64) -> dfc_core::Correspondences {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let truth = dfc_core::Transform::from_axis_angle([0.3, 1.0, -0.2], 1.0, [0.5, -1.0, 0.2]);
+    let mut s = Vec::with_capacity(n);
+    let mut t = Vec::with_capacity(n);
+    for i in 0..n {
+        let x: [f32; 3] = [0, 1, 2].map(|_| rng.random_range(-3.0f32..3.0));
+        s.push(x);
+        if (i as f64) < inlier_ratio * n as f64 {
+            t.push(truth.apply(x).map(|v| v + rng.random_range(-0.01f32..0.01)));
+        } else {
+            t.push([0, 1, 2].map(|_| rng.random_range(-3.0f32..3.0)));
+        }
+    }
+    dfc_core::Correspondences::from_points(s, t).unwrap()
+}
+
+/// The solver over the number of correspondences N and of seeds N_S (5 % inliers).
+fn solver_sweep(c: &mut Criterion) {
+    let mut g = c.benchmark_group("solver_sweep");
+    g.sample_size(10);
+    let tau = 0.1;
+    for n in [1000usize, 2500, 5000, 10_000] {
+        let corr = synthetic(n, 0.05, 1);
+        g.throughput(Throughput::Elements(n as u64));
+        for seeds in [100usize, 200, 500] {
+            let cp = ConsistencyParams { num_seeds: seeds, k: 40, sigma_m: tau, nms_radius_m: tau, inlier_threshold_m: tau, power_iterations: 20, refine_iterations: 20 };
+            g.bench_function(format!("geometric_n{n}_seeds{seeds}"), |b| b.iter(|| consistency::solve(black_box(&corr), &cp).unwrap()));
+        }
+        let rp = RansacParams { max_iterations: 100_000, confidence: 0.999, edge_ratio: 0.9, inlier_threshold_m: tau, seed: 0 };
+        g.bench_function(format!("ransac_n{n}"), |b| b.iter(|| ransac::solve(black_box(&corr), &rp).unwrap()));
+    }
+    g.finish();
+}
+
+criterion_group!(benches, stages, solver_sweep);
 criterion_main!(benches);

@@ -3,6 +3,7 @@
 
 mod eval;
 mod register;
+mod solve;
 
 use anyhow::{Context, Result};
 use dfc_core::Config;
@@ -21,6 +22,7 @@ pub fn run(cli: &Cli) -> Result<u8> {
     match &cli.command {
         Command::Register(args) => register::run(cli, args),
         Command::Eval(args) => eval::run(cli, args),
+        Command::Solve(args) => solve::run(cli, args),
         Command::Config(args) => {
             let mut config = build_config(cli, &args.pipeline)?;
             if let Some(m) = &args.method {

@@ -48,6 +48,12 @@ pub fn run(cli: &Cli, args: &RegisterArgs) -> Result<u8> {
         };
         dfc_core::io::write_ply(out, &moved)?;
     }
+    if let Some(out) = &args.save_correspondences {
+        let c = &r.correspondences;
+        let flat: Vec<f32> = c.source.iter().zip(&c.target).flat_map(|(s, t)| [s[0], s[1], s[2], t[0], t[1], t[2]]).collect();
+        std::fs::write(out, dfc_core::io::npy::encode_npy_f32(&flat, 6))
+            .with_context(|| format!("cannot write the correspondences to {}", out.display()))?;
+    }
     let err = gt.map(|g| pose_error(&r.target_from_source, &g));
     if cli.json {
         let mut m = registration_json(&r, load_ms);

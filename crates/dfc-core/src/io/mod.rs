@@ -4,6 +4,7 @@
 //! headers against the file's size before allocating, so a corrupt header cannot trigger a huge
 //! allocation, and every error names the file.
 
+pub mod correspondences;
 pub mod manifest;
 pub mod npy;
 pub mod pcd;

@@ -19,6 +19,16 @@ const MAGIC: &[u8] = b"\x93NUMPY";
 /// truncated or malformed, the dtype or shape is not one of the above (the message names what
 /// was found), or the data is shorter than the shape requires.
 pub fn parse_npy(bytes: &[u8], path: &Path) -> Result<PointCloud> {
+    let (_, data) = parse_npy_matrix(bytes, path, 3)?;
+    Ok(PointCloud::new(data.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()))
+}
+
+/// Parses an NPY file holding an `(N, cols)` float array; returns `N` and the values row-major as
+/// f32.
+///
+/// # Errors
+/// As [`parse_npy`], with `cols` in place of 3.
+pub fn parse_npy_matrix(bytes: &[u8], path: &Path, cols: usize) -> Result<(usize, Vec<f32>)> {
     let fmt = |message: String| Error::format(path, message);
     if !bytes.starts_with(MAGIC) {
         return Err(fmt("not an NPY file: missing the `\\x93NUMPY` magic string".into()));
@@ -67,34 +77,54 @@ pub fn parse_npy(bytes: &[u8], path: &Path) -> Result<PointCloud> {
     };
     let shape_text = dict_value(&header, "shape")
         .ok_or_else(|| fmt(format!("NPY header has no 'shape': {}", header.trim())))?;
-    let wrong_shape = || fmt(format!("NPY array has shape {shape_text}, expected (N, 3)"));
+    let wrong_shape = || fmt(format!("NPY array has shape {shape_text}, expected (N, {cols})"));
     let dims = parse_shape(shape_text).ok_or_else(wrong_shape)?;
     let n = match dims.as_slice() {
-        [n, 3] => *n,
+        [n, c] if *c == cols => *n,
         _ => return Err(wrong_shape()),
     };
 
     let data = bytes.get(data_start..).unwrap_or_default();
-    let row = 3 * ty.size();
-    let at_most = data.len() / row;
+    let row = cols * ty.size();
+    let at_most = data.len() / row.max(1);
     if n > at_most {
         return Err(fmt(format!(
-            "NPY header declares shape ({n}, 3) but the data holds at most {at_most} rows"
+            "NPY header declares shape ({n}, {cols}) but the data holds at most {at_most} rows"
         )));
     }
     let item = ty.size();
-    let mut points = Vec::with_capacity(n);
+    let mut values = Vec::with_capacity(n * cols);
     for i in 0..n {
-        let mut p = [0f32; 3];
-        for (j, c) in p.iter_mut().enumerate() {
-            let index = if fortran { j * n + i } else { i * 3 + j };
-            *c = ty
-                .read_f32_at(data, index * item, big_endian)
-                .ok_or_else(|| fmt(format!("NPY data ends inside row {i}")))?;
+        for j in 0..cols {
+            let index = if fortran { j * n + i } else { i * cols + j };
+            values.push(
+                ty.read_f32_at(data, index * item, big_endian)
+                    .ok_or_else(|| fmt(format!("NPY data ends inside row {i}")))?,
+            );
         }
-        points.push(p);
     }
-    Ok(PointCloud::new(points))
+    Ok((n, values))
+}
+
+/// Encodes a row-major `(rows, cols)` float32 array as an NPY (version 1.0) file.
+#[must_use]
+pub fn encode_npy_f32(values: &[f32], cols: usize) -> Vec<u8> {
+    let rows = if cols == 0 { 0 } else { values.len() / cols };
+    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({rows}, {cols}), }}");
+    // Magic (6) + version (2) + length (2) + header + '\n' is padded to a multiple of 64.
+    while (10 + header.len() + 1) % 64 != 0 {
+        header.push(' ');
+    }
+    header.push('\n');
+    let mut out = Vec::with_capacity(10 + header.len() + 4 * values.len());
+    out.extend_from_slice(MAGIC);
+    out.extend_from_slice(&[1, 0]);
+    out.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    out.extend_from_slice(header.as_bytes());
+    for v in &values[..rows * cols] {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+    out
 }
 
 /// The raw text of `key`'s value in the Python dict literal `header`: a quoted string (quotes
@@ -191,6 +221,13 @@ mod tests {
             (0..3).flat_map(|j| PTS.iter().map(move |q| q[j])).flat_map(f32::to_le_bytes).collect();
         let b = npy(1, "{'descr': '<f4', 'fortran_order': True, 'shape': (2, 3), }", &data);
         assert_eq!(parse_npy(&b, p()).unwrap().points, PTS.to_vec());
+    }
+
+    #[test]
+    fn encoder_round_trips() {
+        let v: Vec<f32> = (0..12).map(|i| i as f32 * 0.5).collect();
+        let bytes = encode_npy_f32(&v, 6);
+        assert_eq!(parse_npy_matrix(&bytes, p(), 6).unwrap(), (2, v));
     }
 
     #[test]
