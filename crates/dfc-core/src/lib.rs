@@ -50,6 +50,7 @@ pub mod geometry;
 pub mod io;
 pub mod matching;
 pub mod metrics;
+pub mod model;
 pub mod pipeline;
 pub mod refine;
 pub mod solver;

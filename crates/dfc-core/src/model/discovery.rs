@@ -1,0 +1,140 @@
+//! Where the ONNX Runtime shared library is looked for, in order:
+//!
+//! 1. an explicit path (the config's `model.onnxruntime_path` or a flag), a file or a folder;
+//! 2. the `ORT_DYLIB_PATH` environment variable;
+//! 3. next to the running executable, then its `lib/` folder;
+//! 4. the repository's `third_party/onnxruntime/` (filled by `scripts/fetch_onnxruntime.sh`, which
+//!    takes the library out of the `onnxruntime` wheel on PyPI);
+//! 5. the `capi/` folder of an importable `onnxruntime` Python package (`python3`, or the
+//!    interpreter named by `DFC_PYTHON`), found without importing it.
+//!
+//! If none has it, the error lists every place tried and how to get the library.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use crate::error::{Error, Result};
+
+/// Whether `name` is an ONNX Runtime core library file name on this platform (not the providers).
+fn is_runtime_name(name: &str) -> bool {
+    if cfg!(target_os = "windows") {
+        name.eq_ignore_ascii_case("onnxruntime.dll")
+    } else if cfg!(target_os = "macos") {
+        name.starts_with("libonnxruntime") && name.ends_with(".dylib") && !name.contains("providers")
+    } else {
+        name.starts_with("libonnxruntime.so")
+    }
+}
+
+/// The library inside `dir`, if there is one: the shortest matching name (the plain `.so` before
+/// versioned ones), ties broken by name, so the choice is deterministic.
+fn find_in_dir(dir: &Path) -> Option<PathBuf> {
+    let mut found: Vec<PathBuf> = std::fs::read_dir(dir)
+        .ok()?
+        .filter_map(|e| e.ok())
+        .map(|e| e.path())
+        .filter(|p| p.is_file() && p.file_name().and_then(|n| n.to_str()).is_some_and(is_runtime_name))
+        .collect();
+    found.sort_by(|a, b| a.as_os_str().len().cmp(&b.as_os_str().len()).then(a.cmp(b)));
+    found.into_iter().next()
+}
+
+/// A file that is the library, or a folder that holds it.
+fn resolve(p: &Path) -> Option<PathBuf> {
+    if p.is_file() {
+        Some(p.to_path_buf())
+    } else if p.is_dir() {
+        find_in_dir(p)
+    } else {
+        None
+    }
+}
+
+/// The `capi` folder of the `onnxruntime` package of a Python interpreter, without importing it.
+fn python_capi_dir() -> Option<PathBuf> {
+    let python = std::env::var_os("DFC_PYTHON").unwrap_or_else(|| "python3".into());
+    let out = Command::new(python)
+        .args([
+            "-c",
+            "import importlib.util as u; s = u.find_spec('onnxruntime'); print(list(s.submodule_search_locations)[0] if s and s.submodule_search_locations else '')",
+        ])
+        .output()
+        .ok()?;
+    let dir = String::from_utf8_lossy(&out.stdout).trim().to_string();
+    (!dir.is_empty()).then(|| PathBuf::from(dir).join("capi"))
+}
+
+/// The places searched, in order, with a label each (before checking whether they exist).
+#[must_use]
+pub fn search_path(explicit: Option<&Path>) -> Vec<(String, PathBuf)> {
+    let mut out = Vec::new();
+    if let Some(p) = explicit {
+        out.push(("the configured path".to_string(), p.to_path_buf()));
+    }
+    if let Some(p) = std::env::var_os("ORT_DYLIB_PATH") {
+        out.push(("ORT_DYLIB_PATH".to_string(), PathBuf::from(p)));
+    }
+    if let Some(dir) = std::env::current_exe().ok().and_then(|e| e.parent().map(Path::to_path_buf)) {
+        out.push(("next to the executable".to_string(), dir.clone()));
+        out.push(("the executable's lib/ folder".to_string(), dir.join("lib")));
+    }
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../third_party/onnxruntime");
+    out.push(("the repository's third_party/onnxruntime".to_string(), repo));
+    if let Some(capi) = python_capi_dir() {
+        out.push(("the onnxruntime Python package".to_string(), capi));
+    }
+    out
+}
+
+/// Finds the ONNX Runtime shared library (see the module docs for the order).
+///
+/// # Errors
+/// [`Error::Config`] listing every place tried and how to get the library.
+pub fn find_onnxruntime(explicit: Option<&Path>) -> Result<PathBuf> {
+    let places = search_path(explicit);
+    for (_, p) in &places {
+        if let Some(found) = resolve(p) {
+            return Ok(found);
+        }
+    }
+    let tried: Vec<String> = places.iter().map(|(label, p)| format!("{label} ({})", p.display())).collect();
+    Err(Error::Config(format!(
+        "the ONNX Runtime library (1.32) was not found; tried: {}. Get it with `scripts/fetch_onnxruntime.sh` (from the onnxruntime wheel on PyPI), or `pip install onnxruntime==1.32.0`, or set ORT_DYLIB_PATH",
+        tried.join("; ")
+    )))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn explicit_file_and_folder() {
+        let dir = tempfile::tempdir().unwrap();
+        let name = if cfg!(target_os = "windows") {
+            "onnxruntime.dll"
+        } else if cfg!(target_os = "macos") {
+            "libonnxruntime.1.32.0.dylib"
+        } else {
+            "libonnxruntime.so.1.32.0"
+        };
+        std::fs::write(dir.path().join("libonnxruntime_providers_shared.so"), b"x").unwrap();
+        let lib = dir.path().join(name);
+        std::fs::write(&lib, b"x").unwrap();
+        assert_eq!(find_onnxruntime(Some(&lib)).unwrap(), lib);
+        assert_eq!(find_onnxruntime(Some(dir.path())).unwrap(), lib);
+    }
+
+    #[test]
+    fn error_lists_the_places_tried() {
+        let dir = tempfile::tempdir().unwrap();
+        let missing = dir.path().join("nothing-here");
+        let places = search_path(Some(&missing));
+        assert_eq!(places[0].1, missing);
+        assert!(places.iter().any(|(l, _)| l.contains("third_party")));
+        if let Err(e) = find_onnxruntime(Some(&missing)) {
+            let msg = e.to_string();
+            assert!(msg.contains("nothing-here") && msg.contains("fetch_onnxruntime.sh"), "{msg}");
+        }
+    }
+}

@@ -1,0 +1,115 @@
+//! An ONNX model of the DFC network, run through ONNX Runtime (`ort`, `load-dynamic`).
+//!
+//! Interface (the export contract of `models/train`): input `correspondences` `[1, N, 6]` float32
+//! (source xyz, target xyz, metres; N dynamic), outputs `features` `[1, N, 256]` and `confidence`
+//! `[1, N]`.
+
+use std::path::{Path, PathBuf};
+use std::sync::{Mutex, OnceLock};
+
+use ort::session::Session;
+use ort::value::TensorRef;
+
+use crate::error::{Error, Result};
+
+/// Feature width of the network.
+pub const FEATURE_DIM: usize = 256;
+
+/// What the network returns for N correspondences.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelOutput {
+    /// Per-correspondence features, row-major `N x 256`.
+    pub features: Vec<f32>,
+    /// Per-correspondence confidence (a logit or probability, as the model defines).
+    pub confidence: Vec<f32>,
+}
+
+/// The process-wide ONNX Runtime environment, loaded once from the first library path given.
+static RUNTIME: OnceLock<std::result::Result<ort::environment::Environment, String>> = OnceLock::new();
+
+fn runtime(library: &Path) -> Result<&'static ort::environment::Environment> {
+    let loaded = RUNTIME.get_or_init(|| {
+        ort::init_from(library)
+            .map_err(|e| format!("cannot load ONNX Runtime from {}: {e}", library.display()))
+            .and_then(|b| b.build().map_err(|e| e.to_string()))
+    });
+    loaded.as_ref().map_err(|e| Error::Config(e.clone()))
+}
+
+/// A loaded model. `Sync`: runs are serialised by a mutex (ONNX Runtime parallelises inside a run).
+pub struct OnnxModel {
+    session: Mutex<Session>,
+    path: PathBuf,
+}
+
+impl std::fmt::Debug for OnnxModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("OnnxModel").field("path", &self.path).finish_non_exhaustive()
+    }
+}
+
+fn model_error(path: &Path, e: impl std::fmt::Display) -> Error {
+    Error::format(path, format!("cannot use the ONNX model ({e})"))
+}
+
+impl OnnxModel {
+    /// Loads `model` with the ONNX Runtime library at `library` (see
+    /// [`super::find_onnxruntime`]), using `threads` intra-op threads.
+    ///
+    /// # Errors
+    /// [`Error::Config`] if the runtime cannot be loaded, [`Error::Format`] naming the model file
+    /// if it cannot be read as an ONNX model.
+    pub fn load(model: &Path, library: &Path, threads: usize) -> Result<Self> {
+        let env = runtime(library)?;
+        if !model.is_file() {
+            return Err(Error::io(model, std::io::Error::from(std::io::ErrorKind::NotFound)));
+        }
+        let session = Session::builder(env)
+            .and_then(|b| b.with_intra_threads(threads.max(1)).map_err(Into::into))
+            .and_then(|mut b| b.commit_from_file(model))
+            .map_err(|e| model_error(model, e))?;
+        Ok(Self { session: Mutex::new(session), path: model.to_path_buf() })
+    }
+
+    /// Runs the network on N correspondences.
+    ///
+    /// # Errors
+    /// [`Error::Format`] naming the model if a run fails or its outputs have unexpected shapes.
+    pub fn run(&self, correspondences: &[[f32; 6]]) -> Result<ModelOutput> {
+        let n = correspondences.len();
+        let flat: Vec<f32> = correspondences.iter().flatten().copied().collect();
+        let input = TensorRef::from_array_view(([1usize, n, 6], &flat[..])).map_err(|e| model_error(&self.path, e))?;
+        let mut session = self.session.lock().map_err(|_| model_error(&self.path, "a previous run panicked"))?;
+        let outputs = session
+            .run(ort::inputs!["correspondences" => input])
+            .map_err(|e| model_error(&self.path, e))?;
+        let get = |name: &str, want: usize| -> Result<Vec<f32>> {
+            let value = outputs.get(name).ok_or_else(|| model_error(&self.path, format!("no output named `{name}`")))?;
+            let (_, data) = value.try_extract_tensor::<f32>().map_err(|e| model_error(&self.path, e))?;
+            if data.len() != want {
+                return Err(model_error(&self.path, format!("output `{name}` has {} values, expected {want}", data.len())));
+            }
+            Ok(data.to_vec())
+        };
+        Ok(ModelOutput { features: get("features", n * FEATURE_DIM)?, confidence: get("confidence", n)? })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Needs the runtime library: `scripts/fetch_onnxruntime.sh` (run by `.ci/run`) puts it in
+    /// third_party/onnxruntime/.
+    #[test]
+    fn runtime_loads_and_a_bad_model_is_a_clear_error() {
+        let lib = crate::model::find_onnxruntime(None).expect("run scripts/fetch_onnxruntime.sh first");
+        let dir = tempfile::tempdir().unwrap();
+        let bogus = dir.path().join("bogus.onnx");
+        std::fs::write(&bogus, b"not a protobuf").unwrap();
+        let err = OnnxModel::load(&bogus, &lib, 1).unwrap_err().to_string();
+        assert!(err.contains("bogus.onnx") && err.contains("cannot use the ONNX model"), "{err}");
+        let missing = OnnxModel::load(&dir.path().join("missing.onnx"), &lib, 1).unwrap_err().to_string();
+        assert!(missing.contains("missing.onnx"), "{missing}");
+    }
+}
