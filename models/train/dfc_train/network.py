@@ -1,0 +1,133 @@
+"""The multiscale graph feature merging network of DFC and its confidence head.
+
+Input: N correspondences (x_i, y_i) in metres, as a [B, N, 6] tensor (source xyz, target xyz),
+and the inlier threshold tau in metres. Output: L2-normalised features [B, N, 256] and a
+confidence (sigmoid) per correspondence [B, N]; the logits are returned too, for the loss.
+
+Stages (choices where the paper is vague are in `models/train/ARCHITECTURE-NOTES.md`):
+
+1. Normalisation per pair, inside the network (so Rust passes raw metres):
+   x' = (x - mean(x)) / tau, y' = (y - mean(y)) / tau, m_i = (x'_i, y'_i) in R^6.
+2. kNN graph in that 6-D space: the K nearest m_j of each m_i (itself included, as first),
+   by squared Euclidean distance, built inside the graph with `topk` (exported too).
+3. Edge features (m_i, m_j - m_i), 12 channels, [B, 12, N, K]; the graph layer: a 1x1 conv to
+   64 + BN + ReLU on every edge (edge convolution).
+4. Multiscale merging block, three scale layers of two (1x1 conv + BN + ReLU) each, 64, 64 and
+   128 channels. Scales 1 and 2 see all K neighbours; between scales 2 and 3 the neighbour axis is
+   strided by 2 (`stride_axis="neighbour"`): scale 3 sees the K/2 nearest neighbours only (a
+   neighbourhood of half the size: the finer scale). Each scale is max-pooled over its
+   neighbours back to one vector per point (the "upsampling back" to N points), the three are
+   concatenated (64 + 64 + 128 = 256) and merged by a 1x1 conv to 256 + BN + ReLU: F_M.
+   `stride_axis="point"` is the other reading (stride over the correspondence axis, nearest
+   upsampling back); it depends on the order of the correspondences and is kept only so that
+   this can be measured (see tests and notes).
+5. Correspondence weighting: 1x1 conv 256->128 + ReLU, 128->64 + ReLU, 64->1: the logit of c_i.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+from torch import nn
+
+
+@dataclass(frozen=True)
+class NetConfig:
+    """Hyper-parameters of the network (stored in checkpoints)."""
+
+    #: Neighbours per correspondence in the 6-D kNN graph (itself included). Even.
+    k: int = 16
+    #: Axis the stride between scale layers 2 and 3 runs over: "neighbour" or "point".
+    stride_axis: str = "neighbour"
+    #: Output feature width.
+    feature_dim: int = 256
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def normalise_pair(corr: torch.Tensor, tau_m: torch.Tensor) -> torch.Tensor:
+    """[B, N, 6] metres -> [B, N, 6]: each side centred on its own centroid, divided by tau."""
+    x = corr[..., :3]
+    y = corr[..., 3:]
+    x = x - x.mean(dim=1, keepdim=True)
+    y = y - y.mean(dim=1, keepdim=True)
+    scale = tau_m.reshape(-1, 1, 1).to(corr.dtype)
+    return torch.cat([x, y], dim=-1) / scale
+
+
+def knn_graph(m: torch.Tensor, k: int) -> torch.Tensor:
+    """Indices [B, N, k] of the k nearest points of each point of m [B, N, C], nearest first.
+
+    Ranks row i by 2 m_i . m_j - |m_j|^2 = |m_i|^2 - |m_i - m_j|^2 (largest first): the same order
+    as the distance, one N x N pass fewer than forming the distance itself."""
+    sq = (m * m).sum(dim=-1)  # [B, N]
+    score = 2.0 * torch.bmm(m, m.transpose(1, 2)) - sq.unsqueeze(1)
+    return torch.topk(score, k, dim=-1, largest=True, sorted=True).indices
+
+
+def edge_features(m: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """(m_i, m_j - m_i) for every edge: [B, N, C], [B, N, K] -> [B, 2C, N, K]."""
+    b, n, c = m.shape
+    k = idx.shape[-1]
+    flat = idx.reshape(b, n * k, 1).expand(b, n * k, c)
+    nb = torch.gather(m, 1, flat).reshape(b, n, k, c)
+    centre = m.unsqueeze(2).expand(b, n, k, c)
+    e = torch.cat([centre, nb - centre], dim=-1)  # [B, N, K, 2C]
+    return e.permute(0, 3, 1, 2)
+
+
+def _conv2d(cin: int, cout: int) -> nn.Sequential:
+    return nn.Sequential(nn.Conv2d(cin, cout, 1, bias=False), nn.BatchNorm2d(cout), nn.ReLU())
+
+
+def _conv1d(cin: int, cout: int) -> nn.Sequential:
+    return nn.Sequential(nn.Conv1d(cin, cout, 1, bias=False), nn.BatchNorm1d(cout), nn.ReLU())
+
+
+class DfcNet(nn.Module):
+    """Features and confidence from raw correspondences; see the module docs."""
+
+    def __init__(self, cfg: NetConfig | None = None) -> None:
+        super().__init__()
+        self.cfg = cfg or NetConfig()
+        if self.cfg.k % 2 or self.cfg.k < 2:
+            raise ValueError(f"k must be even and >= 2, got {self.cfg.k}")
+        if self.cfg.stride_axis not in ("neighbour", "point"):
+            raise ValueError(f"stride_axis must be 'neighbour' or 'point', got {self.cfg.stride_axis!r}")
+        conv = _conv2d if self.cfg.stride_axis == "neighbour" else _conv1d
+        self.edge = _conv2d(12, 64)
+        self.scale1 = nn.Sequential(conv(64, 64), conv(64, 64))
+        self.scale2 = nn.Sequential(conv(64, 64), conv(64, 64))
+        self.scale3 = nn.Sequential(conv(64, 128), conv(128, 128))
+        self.merge = _conv1d(256, self.cfg.feature_dim)
+        self.head = nn.Sequential(
+            nn.Conv1d(self.cfg.feature_dim, 128, 1), nn.ReLU(),
+            nn.Conv1d(128, 64, 1), nn.ReLU(),
+            nn.Conv1d(64, 1, 1),
+        )
+
+    def forward(self, corr: torch.Tensor, tau_m: torch.Tensor, knn_index: torch.Tensor | None = None):
+        """corr [B, N, 6] metres, tau_m [B] or [1] metres -> (features [B, N, 256] unit rows,
+        confidence [B, N] in (0, 1), logits [B, N])."""
+        m = normalise_pair(corr, tau_m)
+        idx = knn_graph(m, self.cfg.k) if knn_index is None else knn_index
+        e = self.edge(edge_features(m, idx))  # [B, 64, N, K]
+        if self.cfg.stride_axis == "neighbour":
+            s1 = self.scale1(e)
+            s2 = self.scale2(s1)
+            s3 = self.scale3(s2[:, :, :, : self.cfg.k // 2])  # stride 2: the K/2 nearest
+            merged = torch.cat([s1.amax(dim=3), s2.amax(dim=3), s3.amax(dim=3)], dim=1)
+        else:
+            g = e.amax(dim=3)  # [B, 64, N]
+            s1 = self.scale1(g)
+            s2 = self.scale2(s1)
+            s3 = self.scale3(s2[:, :, ::2])  # stride 2 over the correspondence axis
+            up = s3.repeat_interleave(2, dim=2)[:, :, : g.shape[2]]
+            merged = torch.cat([s1, s2, up], dim=1)
+        f = self.merge(merged)  # [B, 256, N]
+        logits = self.head(f).squeeze(1)  # [B, N]
+        feats = f.transpose(1, 2)
+        feats = feats / feats.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+        return feats, torch.sigmoid(logits), logits
