@@ -1,8 +1,9 @@
 //! An ONNX model of the DFC network, run through ONNX Runtime (`ort`, `load-dynamic`).
 //!
-//! Interface (the export contract of `models/train`): input `correspondences` `[1, N, 6]` float32
-//! (source xyz, target xyz, metres; N dynamic), outputs `features` `[1, N, 256]` and `confidence`
-//! `[1, N]`.
+//! Interface (the export contract of `models/train`, see `models/golden/README.md`): inputs
+//! `correspondences` `[1, N, 6]` float32 (source xyz, target xyz, raw metres; N dynamic, at least
+//! 16) and `tau_m` `[1]` float32 (the inlier threshold, the network's length unit); outputs
+//! `features` `[1, N, 256]` (unit rows) and `confidence` `[1, N]` (sigmoid).
 
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, OnceLock};
@@ -75,13 +76,18 @@ impl OnnxModel {
     ///
     /// # Errors
     /// [`Error::Format`] naming the model if a run fails or its outputs have unexpected shapes.
-    pub fn run(&self, correspondences: &[[f32; 6]]) -> Result<ModelOutput> {
+    pub fn run(&self, correspondences: &[[f32; 6]], tau_m: f32) -> Result<ModelOutput> {
         let n = correspondences.len();
+        if n < 16 {
+            return Err(Error::InvalidInput(format!("the network needs at least 16 correspondences, got {n}")));
+        }
         let flat: Vec<f32> = correspondences.iter().flatten().copied().collect();
         let input = TensorRef::from_array_view(([1usize, n, 6], &flat[..])).map_err(|e| model_error(&self.path, e))?;
+        let tau = [tau_m];
+        let tau = TensorRef::from_array_view(([1usize], &tau[..])).map_err(|e| model_error(&self.path, e))?;
         let mut session = self.session.lock().map_err(|_| model_error(&self.path, "a previous run panicked"))?;
         let outputs = session
-            .run(ort::inputs!["correspondences" => input])
+            .run(ort::inputs!["correspondences" => input, "tau_m" => tau])
             .map_err(|e| model_error(&self.path, e))?;
         let get = |name: &str, want: usize| -> Result<Vec<f32>> {
             let value = outputs.get(name).ok_or_else(|| model_error(&self.path, format!("no output named `{name}`")))?;

@@ -137,6 +137,19 @@ pub fn solve(c: &Correspondences, p: &ConsistencyParams) -> Option<SolverResult>
     })
 }
 
+/// The reweighted refinement of [`solve`], for the other solvers that share it.
+#[must_use]
+pub fn refine_public(
+    c: &Correspondences,
+    soa: &SoaCorrespondences,
+    t: Transform,
+    count: usize,
+    score: f64,
+    p: &ConsistencyParams,
+) -> (Transform, usize, f64) {
+    refine(c, soa, t, count, score, p)
+}
+
 /// The `k` largest positive entries of `row` as `(value, index)`, unordered; among equal values
 /// the lower index wins. One pass with a small buffer: far cheaper than sorting the row.
 pub fn top_k(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) {

@@ -9,6 +9,7 @@
 
 pub mod compatibility;
 pub mod consistency;
+pub mod dfm;
 pub mod ransac;
 pub mod svd;
 pub mod verify;

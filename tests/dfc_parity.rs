@@ -1,0 +1,61 @@
+//! Parity of the Rust + ONNX Runtime DFC path with the PyTorch reference
+//! (`models/golden/`, written by `models/train/dfc_train/export.py`): the network's outputs, the
+//! seeds, the local sets, the per-seed transforms and the winner. The model there is a parity
+//! fixture (a one-minute smoke run), not a registration model.
+
+use dfc_core::Correspondences;
+use dfc_core::model::{OnnxModel, find_onnxruntime};
+use dfc_core::solver::dfm::{DfmParams, Weighting, solve_traced};
+
+#[test]
+fn rust_and_onnx_match_the_pytorch_reference() {
+    let g = dfc_tests::read_npz(&dfc_tests::models("golden/dfc_parity_n500.npz"));
+    let (shape, corr) = &g["corr"];
+    let n = shape[0];
+    let tau = g["tau"].1[0];
+    let rows: Vec<[f32; 6]> = corr.chunks_exact(6).map(|r| r.iter().map(|&v| v as f32).collect::<Vec<_>>().try_into().unwrap()).collect();
+
+    let lib = find_onnxruntime(None).expect("run scripts/fetch_onnxruntime.sh first");
+    let model = OnnxModel::load(&dfc_tests::models("golden/parity_model.onnx"), &lib, 1).unwrap();
+    let out = model.run(&rows, tau as f32).unwrap();
+    let max_diff = |a: &[f32], b: &[f64]| a.iter().zip(b).map(|(x, y)| (f64::from(*x) - y).abs()).fold(0.0, f64::max);
+    let dc = max_diff(&out.confidence, &g["confidence"].1);
+    let df = max_diff(&out.features, &g["features"].1);
+    println!("ONNX vs PyTorch: confidence {dc:.2e}, features {df:.2e}");
+    assert!(dc < 1e-4 && df < 1e-4);
+
+    let c = Correspondences::from_points(
+        rows.iter().map(|r| [r[0], r[1], r[2]]).collect(),
+        rows.iter().map(|r| [r[3], r[4], r[5]]).collect(),
+    )
+    .unwrap();
+    let p = DfmParams { num_seeds: 200, k: 40, sigma: 1.0, inlier_threshold_m: tau, power_iterations: 20, weighting: Weighting::Power, refine_iterations: 0 };
+    let (_, trace) = solve_traced(&c, &out.features, 256, &out.confidence, &p).unwrap();
+    let seeds: Vec<u32> = g["seeds"].1.iter().map(|&v| v as u32).collect();
+    assert_eq!(trace.seeds, seeds, "seeds (confidence gap at the cut: {})", g["seed_conf_gap"].1[0]);
+    let local = &g["local"].1;
+    for (s, l) in trace.local.iter().enumerate() {
+        let want: Vec<u32> = local[s * 41..(s + 1) * 41].iter().map(|&v| v as u32).collect();
+        assert_eq!(l, &want, "local set of seed {s} (knn gap {})", g["knn_gap"].1[s]);
+    }
+    let transforms = &g["transforms"].1;
+    let mut worst = 0.0f64;
+    for (s, h) in trace.hypotheses.iter().enumerate() {
+        let m = h.unwrap().to_matrix();
+        for r in 0..4 {
+            for k in 0..4 {
+                worst = worst.max((m[r][k] - transforms[s * 16 + r * 4 + k]).abs());
+            }
+        }
+    }
+    println!("per-seed transforms: max diff {worst:.2e}");
+    assert!(worst < 1e-5);
+    let counts: Vec<usize> = g["counts"].1.iter().map(|&v| v as usize).collect();
+    assert_eq!(trace.counts, counts);
+    assert_eq!(trace.best, g["best"].1[0] as usize);
+    let want = &g["target_from_source"].1;
+    let m = trace.winner.to_matrix();
+    let wd = (0..16).map(|i| (m[i / 4][i % 4] - want[i]).abs()).fold(0.0, f64::max);
+    println!("winner: max diff {wd:.2e}");
+    assert!(wd < 1e-5);
+}
