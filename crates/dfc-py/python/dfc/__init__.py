@@ -1,0 +1,48 @@
+"""dfc: fast, robust global point-cloud registration.
+
+Two scans of the same place in (``(N, 3)`` float arrays), the rigid transform
+``target_from_source`` (4x4, ``p_target = T @ p_source``) out, with no initial guess::
+
+    import dfc
+    source = dfc.read_ply("tests/data/demo/cloud_bin_1.ply")
+    target = dfc.read_ply("tests/data/demo/cloud_bin_0.ply")
+    result = dfc.register(source, target, preset="indoor")
+    print(result.target_from_source, result.verified)
+
+Every call releases the GIL while it works. Bad arrays and options raise ``ValueError``, file
+problems ``OSError``, other failures ``dfc.DfcError``.
+"""
+
+from dfc._dfc import (
+    Config,
+    DfcError,
+    Registrar,
+    Registration,
+    __version__,
+    estimate_normals,
+    fpfh,
+    match_features,
+    read_cloud,
+    read_ply,
+    register,
+    register_correspondences,
+    voxel_down,
+    write_ply,
+)
+
+__all__ = [
+    "Config",
+    "DfcError",
+    "Registrar",
+    "Registration",
+    "__version__",
+    "estimate_normals",
+    "fpfh",
+    "match_features",
+    "read_cloud",
+    "read_ply",
+    "register",
+    "register_correspondences",
+    "voxel_down",
+    "write_ply",
+]

@@ -1,0 +1,191 @@
+"""Type stubs of the compiled module ``dfc._dfc`` (re-exported by ``dfc``)."""
+
+import os
+from typing import Any, Literal, Optional, Sequence, Union, final
+
+import numpy as np
+import numpy.typing as npt
+
+_Points = npt.ArrayLike
+"""Any (N, 3) floating-point array-like (numpy array of any float dtype, list of lists, ...)."""
+_Path = Union[str, os.PathLike[str]]
+_Method = Literal["geometric", "ransac", "dfc"]
+_Preset = Literal["indoor", "outdoor", "object"]
+
+__all__ = [
+    "__version__",
+    "DfcError",
+    "Config",
+    "Registrar",
+    "Registration",
+    "register",
+    "register_correspondences",
+    "read_ply",
+    "read_cloud",
+    "write_ply",
+    "voxel_down",
+    "estimate_normals",
+    "fpfh",
+    "match_features",
+]
+
+__version__: str
+
+class DfcError(Exception):
+    """A dfc failure that is neither bad input (ValueError) nor a file problem (OSError)."""
+
+@final
+class Config:
+    """The whole pipeline configuration (sections preprocess, features, matching, solver, verify, refine)."""
+
+    def __new__(
+        cls,
+        *,
+        preset: Optional[_Preset] = None,
+        voxel_size_m: Optional[float] = None,
+        inlier_threshold_m: Optional[float] = None,
+        method: Optional[_Method] = None,
+        refine: bool = True,
+        seed: int = 0,
+    ) -> "Config": ...
+    @classmethod
+    def from_toml(cls, text: str) -> "Config": ...
+    def to_toml(self) -> str: ...
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "Config": ...
+    def to_dict(self) -> dict[str, Any]: ...
+    @property
+    def seed(self) -> int: ...
+    @property
+    def method(self) -> Literal["geometric", "ransac"]: ...
+    @property
+    def voxel_size_m(self) -> Optional[float]: ...
+    @property
+    def inlier_threshold_m(self) -> Optional[float]: ...
+    @property
+    def refine(self) -> bool: ...
+    def __eq__(self, value: object, /) -> bool: ...
+    def __reduce__(self) -> tuple[Any, tuple[dict[str, Any]]]: ...
+
+@final
+class Registration:
+    """The result of a registration: ``target_from_source`` and how far to trust it."""
+
+    @property
+    def target_from_source(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def rotation(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def translation(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def solver_target_from_source(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def verified(self) -> bool: ...
+    @property
+    def reason(self) -> Optional[str]: ...
+    @property
+    def fitness(self) -> float: ...
+    @property
+    def rmse_m(self) -> float: ...
+    @property
+    def num_correspondences(self) -> int: ...
+    @property
+    def num_inliers(self) -> int: ...
+    @property
+    def inlier_ratio(self) -> float: ...
+    @property
+    def voxel_size_m(self) -> float: ...
+    @property
+    def voxel_auto(self) -> bool: ...
+    @property
+    def inlier_threshold_m(self) -> float: ...
+    @property
+    def method(self) -> Literal["geometric", "ransac"]: ...
+    @property
+    def num_source_points(self) -> int: ...
+    @property
+    def num_target_points(self) -> int: ...
+    @property
+    def icp_iterations(self) -> int: ...
+    @property
+    def num_hypotheses(self) -> int: ...
+    @property
+    def inlier_mask(self) -> npt.NDArray[np.bool_]: ...
+    @property
+    def correspondences(self) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]: ...
+    @property
+    def correspondence_indices(self) -> npt.NDArray[np.int64]: ...
+    @property
+    def timings(self) -> dict[str, float]: ...
+    def to_dict(self) -> dict[str, Any]: ...
+    @classmethod
+    def _from_state(cls, state: dict[str, Any]) -> "Registration": ...
+    def __eq__(self, value: object, /) -> bool: ...
+    def __reduce__(self) -> tuple[Any, tuple[dict[str, Any]]]: ...
+
+@final
+class Registrar:
+    """A configured, reusable registration pipeline; immutable and safe to share between threads."""
+
+    def __new__(cls, config: Optional[Config] = None) -> "Registrar": ...
+    @property
+    def config(self) -> Config: ...
+    def register(self, source: _Points, target: _Points) -> Registration: ...
+    def register_correspondences(
+        self,
+        source_points: _Points,
+        target_points: _Points,
+        *,
+        inlier_threshold_m: Optional[float] = None,
+    ) -> Registration: ...
+    def __reduce__(self) -> tuple[Any, tuple[Config]]: ...
+
+def register(
+    source: _Points,
+    target: _Points,
+    *,
+    preset: Optional[_Preset] = None,
+    voxel_size_m: Optional[float] = None,
+    method: Optional[_Method] = None,
+    refine: bool = True,
+    seed: int = 0,
+    model: Optional[_Path] = None,
+) -> Registration: ...
+def register_correspondences(
+    source_points: _Points,
+    target_points: _Points,
+    *,
+    preset: Optional[_Preset] = None,
+    inlier_threshold_m: Optional[float] = None,
+    method: Optional[_Method] = None,
+    seed: int = 0,
+    model: Optional[_Path] = None,
+) -> Registration: ...
+def read_ply(path: _Path) -> npt.NDArray[np.float32]: ...
+def read_cloud(path: _Path) -> npt.NDArray[np.float32]: ...
+def write_ply(path: _Path, points: _Points, *, normals: Optional[_Points] = None) -> None: ...
+def voxel_down(points: _Points, voxel_size_m: float) -> npt.NDArray[np.float32]: ...
+def estimate_normals(
+    points: _Points,
+    *,
+    radius_m: float,
+    max_neighbors: int = 30,
+    orientation: Union[Literal["towards_centroid", "none"], Sequence[float], None] = None,
+) -> npt.NDArray[np.float32]: ...
+def fpfh(
+    points: _Points,
+    *,
+    radius_m: float,
+    max_neighbors: int = 100,
+    normals: Optional[_Points] = None,
+    normal_radius_m: Optional[float] = None,
+    normal_max_neighbors: int = 30,
+) -> npt.NDArray[np.float32]: ...
+def match_features(
+    source_features: npt.ArrayLike,
+    target_features: npt.ArrayLike,
+    *,
+    mutual: bool = False,
+    max_correspondences: int = 5000,
+    seed: int = 0,
+) -> npt.NDArray[np.int64]: ...

@@ -1,0 +1,177 @@
+//! numpy in, numpy out: the checked conversion of array-likes into owned Rust values (done while
+//! the GIL is held, before the heavy work releases it) and of results back into arrays.
+
+use dfc_core::Point;
+use dfc_core::geometry::Transform;
+use numpy::ndarray::ArrayView2;
+use numpy::{PyArray1, PyArray2, PyArrayDescrMethods, PyArrayMethods, PyReadonlyArray2, PyUntypedArray, PyUntypedArrayMethods};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyList;
+
+/// A 2-D float array copied out of Python: `rows x cols` values, row-major, as f32.
+pub struct Matrix {
+    /// Number of rows.
+    pub rows: usize,
+    /// Number of columns.
+    pub cols: usize,
+    /// The values, row-major.
+    pub data: Vec<f32>,
+}
+
+/// What the caller gave, with an article: "a numpy array", "a list", "None".
+fn describe(obj: &Bound<'_, PyAny>) -> String {
+    if obj.is_none() {
+        return "None".into();
+    }
+    match obj.get_type().name().map(|n| n.to_string()) {
+        Ok(n) if n == "ndarray" => "a numpy array".into(),
+        Ok(n) => format!("a {n}"),
+        Err(_) => "an object".into(),
+    }
+}
+
+fn shape_text(shape: &[usize]) -> String {
+    match shape {
+        [n] => format!("({n},)"),
+        _ => format!("({})", shape.iter().map(ToString::to_string).collect::<Vec<_>>().join(", ")),
+    }
+}
+
+/// Copies a 2-D floating-point array-like into a [`Matrix`]. `name` names the argument in
+/// errors; `want` describes what is expected ("an (N, 3) array of floats"); `cols_ok` accepts a
+/// column count.
+///
+/// # Errors
+/// `ValueError` naming the argument and what was received, for something numpy cannot turn into
+/// an array, a dtype that is not floating point, a wrong shape, or a NaN / infinite value (also a
+/// float64 value too large for float32).
+pub fn float_matrix(
+    obj: &Bound<'_, PyAny>,
+    name: &str,
+    want: &str,
+    cols_ok: impl Fn(usize) -> bool,
+) -> PyResult<Matrix> {
+    let py = obj.py();
+    let np = py.import("numpy")?;
+    let what = describe(obj);
+    let arr = np.call_method1("asarray", (obj,)).map_err(|e| {
+        PyValueError::new_err(format!("`{name}` must be {want}; numpy cannot convert {what}: {e}"))
+    })?;
+    let arr = arr
+        .cast_into::<PyUntypedArray>()
+        .map_err(|_| PyValueError::new_err(format!("`{name}` must be {want}, got {what}")))?;
+    let dtype = arr.dtype();
+    let dtype_name = dtype.str().map_or_else(|_| "?".to_string(), |s| s.to_string());
+    let shape = arr.shape().to_vec();
+    if dtype.kind() != b'f' {
+        return Err(PyValueError::new_err(format!(
+            "`{name}` must be {want}, got {what} with dtype {dtype_name} and shape {} (convert it with .astype(float))",
+            shape_text(&shape)
+        )));
+    }
+    if shape.len() != 2 || !cols_ok(shape[1]) {
+        return Err(PyValueError::new_err(format!(
+            "`{name}` must be {want}, got {what} with shape {}",
+            shape_text(&shape)
+        )));
+    }
+    let (rows, cols) = (shape[0], shape[1]);
+    let data = if let Ok(a) = arr.extract::<PyReadonlyArray2<'_, f32>>() {
+        copy_checked(&a.as_array(), name, |v| v)?
+    } else {
+        // float16 / float64 / longdouble / byte-swapped: through native float64.
+        let a64 = arr.call_method1("astype", (np.getattr("float64")?,))?;
+        let a64 = a64.extract::<PyReadonlyArray2<'_, f64>>()?;
+        copy_checked(&a64.as_array(), name, |v| v as f32)?
+    };
+    Ok(Matrix { rows, cols, data })
+}
+
+fn copy_checked<T: Copy + std::fmt::Debug + Into<f64>>(
+    a: &ArrayView2<'_, T>,
+    name: &str,
+    to_f32: impl Fn(T) -> f32,
+) -> PyResult<Vec<f32>> {
+    let mut data = Vec::with_capacity(a.len());
+    for (i, row) in a.rows().into_iter().enumerate() {
+        for &v in row {
+            let f = to_f32(v);
+            if !f.is_finite() {
+                let values: Vec<f64> = row.iter().map(|&x| x.into()).collect();
+                let why = if v.into().is_finite() { "too large for float32" } else { "NaN or infinite" };
+                return Err(PyValueError::new_err(format!(
+                    "`{name}` row {i} is {values:?}: every value must be finite ({why})"
+                )));
+            }
+            data.push(f);
+        }
+    }
+    Ok(data)
+}
+
+/// Copies an (N, 3) float array-like into points.
+///
+/// # Errors
+/// As [`float_matrix`].
+pub fn points_arg(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<Point>> {
+    let m = float_matrix(obj, name, "an (N, 3) array of floats", |c| c == 3)?;
+    Ok(m.data.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
+}
+
+/// Points as an (N, 3) float32 array.
+///
+/// # Errors
+/// Only if numpy fails to allocate.
+pub fn points_out<'py>(py: Python<'py>, points: &[Point]) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    PyArray1::from_slice(py, points.as_flattened()).reshape([points.len(), 3])
+}
+
+/// A row-major matrix as a (rows, cols) array.
+///
+/// # Errors
+/// Only if numpy fails to allocate.
+pub fn matrix_out<'py, T: numpy::Element + Copy>(
+    py: Python<'py>,
+    flat: &[T],
+    rows: usize,
+    cols: usize,
+) -> PyResult<Bound<'py, PyArray2<T>>> {
+    PyArray1::from_slice(py, flat).reshape([rows, cols])
+}
+
+/// A transform as a 4x4 float64 array.
+///
+/// # Errors
+/// Only if numpy fails to allocate.
+pub fn transform_out<'py>(py: Python<'py>, t: &Transform) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    matrix_out(py, t.to_matrix().as_flattened(), 4, 4)
+}
+
+/// A transform as a list of four lists of four floats (JSON-ready).
+///
+/// # Errors
+/// Only if Python fails to allocate.
+pub fn transform_list<'py>(py: Python<'py>, t: &Transform) -> PyResult<Bound<'py, PyList>> {
+    PyList::new(py, t.to_matrix())
+}
+
+/// Checks a length or radius argument: finite and positive.
+///
+/// # Errors
+/// `ValueError` naming the argument.
+pub fn positive(name: &str, v: f64) -> PyResult<f64> {
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err(PyValueError::new_err(format!("`{name}` must be a positive number, got {v}")))
+    }
+}
+
+/// Checks a count argument: at least 1.
+///
+/// # Errors
+/// `ValueError` naming the argument.
+pub fn at_least_one(name: &str, v: usize) -> PyResult<usize> {
+    if v >= 1 { Ok(v) } else { Err(PyValueError::new_err(format!("`{name}` must be at least 1, got {v}"))) }
+}

@@ -1,0 +1,56 @@
+//! The exception classes and the mapping from [`dfc_core::Error`] to them.
+//!
+//! | dfc-core error | Python exception |
+//! |---|---|
+//! | `Io` (a file cannot be opened, read or written) | `OSError` built from the errno, so `FileNotFoundError`, `PermissionError`, ...; `.filename` is the path |
+//! | `Format`, `UnknownFormat` (the file's content or extension) | `OSError` |
+//! | `InvalidInput` while reading a file (an empty cloud, NaN in the file) | `OSError` |
+//! | `InvalidInput` otherwise (arrays, too few points after downsampling) | `ValueError` |
+//! | `Config` (a value out of range, an unknown preset or key) | `ValueError` |
+//! | anything else, and features this build lacks (`method="dfc"`, `model=`) | `dfc.DfcError` |
+
+use dfc_core::Error;
+use pyo3::exceptions::{PyException, PyOSError, PyValueError};
+use pyo3::prelude::*;
+
+pyo3::create_exception!(
+    dfc,
+    DfcError,
+    PyException,
+    "A dfc failure that is neither bad input (ValueError) nor a file problem (OSError)."
+);
+
+/// What the caller was doing, which decides where `InvalidInput` goes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Context {
+    /// Reading a file: every problem is a problem with the file.
+    File,
+    /// Working on arrays given by the caller.
+    Data,
+}
+
+/// Converts a dfc-core error into the Python exception documented in the module docs.
+pub fn to_py(err: Error, context: Context) -> PyErr {
+    match err {
+        Error::Io { path, error } => {
+            let message = format!("cannot access the file ({error})");
+            let filename = path.display().to_string();
+            match error.raw_os_error() {
+                // OSError(errno, strerror, filename) picks the subclass (FileNotFoundError, ...).
+                Some(errno) => PyOSError::new_err((errno, message, filename)),
+                None => PyOSError::new_err(format!("{message}: {filename}")),
+            }
+        }
+        e @ (Error::Format { .. } | Error::UnknownFormat { .. }) => PyOSError::new_err(e.to_string()),
+        Error::InvalidInput(message) => match context {
+            Context::File => PyOSError::new_err(message),
+            Context::Data => PyValueError::new_err(message),
+        },
+        e @ Error::Config(_) => PyValueError::new_err(e.to_string()),
+        other => DfcError::new_err(other.to_string()),
+    }
+}
+
+/// The message for features that need the trained model.
+pub const NO_MODEL: &str = "method 'dfc' needs the trained model, which is not in this build of dfc \
+     (it comes with the ONNX model); use method='geometric' (the default) or method='ransac', and model=None";

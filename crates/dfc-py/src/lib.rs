@@ -1,0 +1,264 @@
+//! # dfc-py
+//!
+//! The `dfc` Python module (`dfc._dfc`, re-exported by `python/dfc/__init__.py`): registration,
+//! I/O and the pipeline's stages on numpy arrays.
+//!
+//! Every function follows the same shape (tokenizers' pattern): while the GIL is held, the
+//! arguments are checked and copied into owned Rust values ([`convert`]); the work then runs in
+//! `py.detach(|| ...)`, so other Python threads keep running (and several registrations can run
+//! at once); the result is turned into numpy arrays or a [`registration::PyRegistration`].
+//! Errors map to Python exceptions as [`error`] documents.
+
+#![allow(clippy::doc_markdown, reason = "the doc comments are the Python docstrings, written for Python readers")]
+#![allow(clippy::needless_pass_by_value, reason = "pyo3 extracts arguments such as paths as owned values")]
+
+// No `#![allow(unsafe_code)]`: the workspace's `unsafe_code = "deny"` holds here too (the pyo3
+// macros' FFI glue carries its own allowances).
+
+mod config;
+mod convert;
+mod error;
+mod registration;
+mod stages;
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Instant;
+
+use dfc_core::pipeline::Timings;
+use dfc_core::{Config, Correspondences, PointCloud, Registrar, Registration, Transform};
+use numpy::PyArray2;
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+
+use crate::config::{PyConfig, build_config, check_model};
+use crate::convert::{points_arg, points_out, positive};
+use crate::error::{Context, DfcError, to_py};
+use crate::registration::PyRegistration;
+
+/// A configured, reusable registration pipeline. Immutable and safe to share between threads:
+/// calls release the GIL, so threads sharing one Registrar register in parallel.
+#[pyclass(module = "dfc", name = "Registrar", frozen)]
+struct PyRegistrar {
+    inner: Arc<Registrar>,
+}
+
+fn register_clouds(py: Python<'_>, registrar: &Registrar, source: &Bound<'_, PyAny>, target: &Bound<'_, PyAny>) -> PyResult<PyRegistration> {
+    let source = PointCloud::new(points_arg(source, "source")?);
+    let target = PointCloud::new(points_arg(target, "target")?);
+    let r = py.detach(|| registrar.register(&source, &target)).map_err(|e| to_py(e, Context::Data))?;
+    Ok(PyRegistration { inner: r })
+}
+
+fn register_corr(
+    py: Python<'_>,
+    registrar: &Registrar,
+    source_points: &Bound<'_, PyAny>,
+    target_points: &Bound<'_, PyAny>,
+    inlier_threshold_m: Option<f64>,
+) -> PyResult<PyRegistration> {
+    let tau = inlier_threshold_m.or(registrar.config().verify.inlier_threshold_m).ok_or_else(|| {
+        PyValueError::new_err(
+            "`inlier_threshold_m` is needed to register correspondences (no clouds to take a voxel size from); give it, or a preset / config that sets it",
+        )
+    })?;
+    let tau = positive("inlier_threshold_m", tau)?;
+    let source = points_arg(source_points, "source_points")?;
+    let target = points_arg(target_points, "target_points")?;
+    if source.len() != target.len() {
+        return Err(PyValueError::new_err(format!(
+            "`source_points` and `target_points` must have the same length (row i of each is one correspondence), got {} and {}",
+            source.len(),
+            target.len()
+        )));
+    }
+    let r = py.detach(|| -> dfc_core::Result<Registration> {
+        let t0 = Instant::now();
+        let corr = Correspondences::from_points(source, target)?;
+        let outcome = registrar.solve_correspondences(&corr, tau);
+        let solver_ms = t0.elapsed().as_secs_f64() * 1e3;
+        let n = corr.len();
+        let (t, num_inliers, inlier_mask, num_hypotheses) = outcome
+            .result
+            .map_or((Transform::IDENTITY, 0, vec![false; n], 0), |r| (r.target_from_source, r.num_inliers, r.inlier_mask, r.num_hypotheses));
+        Ok(Registration {
+            target_from_source: t,
+            verified: outcome.verified,
+            reason: outcome.reason,
+            fitness: f64::NAN,
+            rmse_m: f64::NAN,
+            num_correspondences: n,
+            num_inliers,
+            inlier_ratio: if n == 0 { 0.0 } else { num_inliers as f64 / n as f64 },
+            voxel_size_m: f64::NAN,
+            voxel_auto: false,
+            inlier_threshold_m: tau,
+            method: registrar.config().solver.method,
+            num_source_points: n,
+            num_target_points: n,
+            solver_target_from_source: t,
+            icp_iterations: 0,
+            num_hypotheses,
+            inlier_mask,
+            correspondences: corr,
+            timings: Timings { solver_ms, total_ms: solver_ms, ..Timings::default() },
+        })
+    });
+    Ok(PyRegistration { inner: r.map_err(|e| to_py(e, Context::Data))? })
+}
+
+#[pymethods]
+impl PyRegistrar {
+    /// A registrar for `config` (None: `dfc.Config()`, the defaults).
+    #[new]
+    #[pyo3(signature = (config=None))]
+    fn new(config: Option<PyRef<'_, PyConfig>>) -> PyResult<Self> {
+        let config = config.map_or_else(Config::default, |c| c.inner.clone());
+        Ok(Self { inner: Arc::new(Registrar::new(config).map_err(|e| to_py(e, Context::Data))?) })
+    }
+
+    /// The configuration.
+    #[getter]
+    fn config(&self) -> PyConfig {
+        PyConfig { inner: self.inner.config().clone() }
+    }
+
+    /// Registers `source` onto `target` ((N, 3) float arrays); the GIL is released meanwhile.
+    fn register(&self, py: Python<'_>, source: &Bound<'_, PyAny>, target: &Bound<'_, PyAny>) -> PyResult<PyRegistration> {
+        register_clouds(py, &self.inner, source, target)
+    }
+
+    /// Runs the solver and verification on given correspondences: row i of `source_points`
+    /// matches row i of `target_points`. `inlier_threshold_m` defaults to the config's.
+    #[pyo3(signature = (source_points, target_points, *, inlier_threshold_m=None))]
+    fn register_correspondences(
+        &self,
+        py: Python<'_>,
+        source_points: &Bound<'_, PyAny>,
+        target_points: &Bound<'_, PyAny>,
+        inlier_threshold_m: Option<f64>,
+    ) -> PyResult<PyRegistration> {
+        register_corr(py, &self.inner, source_points, target_points, inlier_threshold_m)
+    }
+
+    fn __repr__(&self) -> String {
+        let c = self.inner.config();
+        format!(
+            "Registrar(method='{}', voxel_size_m={}, inlier_threshold_m={}, refine={}, seed={})",
+            c.solver.method.name(),
+            c.preprocess.voxel_size_m.map_or_else(|| "None".to_string(), |v| v.to_string()),
+            c.verify.inlier_threshold_m.map_or_else(|| "None".to_string(), |v| v.to_string()),
+            if c.refine.enabled { "True" } else { "False" },
+            c.seed
+        )
+    }
+
+    fn __reduce__<'py>(&self, py: Python<'py>) -> (Bound<'py, PyAny>, (PyConfig,)) {
+        (py.get_type::<Self>().into_any(), (self.config(),))
+    }
+}
+
+/// Registers `source` onto `target` ((N, 3) float arrays): returns a Registration with
+/// `target_from_source`, whether it is verified, and diagnostics. The GIL is released meanwhile.
+///
+/// `preset`: 'indoor', 'outdoor', 'object' or None (defaults: the voxel is chosen from the
+/// clouds); the other options override it. `model` is for method 'dfc', which needs the trained
+/// model, not in this build.
+#[pyfunction]
+#[pyo3(signature = (source, target, *, preset=None, voxel_size_m=None, method=None, refine=true, seed=0, model=None))]
+fn register(
+    py: Python<'_>,
+    source: &Bound<'_, PyAny>,
+    target: &Bound<'_, PyAny>,
+    preset: Option<&str>,
+    voxel_size_m: Option<f64>,
+    method: Option<&str>,
+    refine: bool,
+    seed: u64,
+    model: Option<&Bound<'_, PyAny>>,
+) -> PyResult<PyRegistration> {
+    check_model(model)?;
+    let config = build_config(preset, voxel_size_m, None, method, refine, seed)?;
+    let registrar = Registrar::new(config).map_err(|e| to_py(e, Context::Data))?;
+    register_clouds(py, &registrar, source, target)
+}
+
+/// Registers your own correspondences (from FCGF or any learned descriptor): row i of
+/// `source_points` matches row i of `target_points`, most matches may be wrong. Runs the solver
+/// and verification (no ICP: there are no clouds). `inlier_threshold_m` defaults to the preset's.
+#[pyfunction]
+#[pyo3(signature = (source_points, target_points, *, preset=None, inlier_threshold_m=None, method=None, seed=0, model=None))]
+fn register_correspondences(
+    py: Python<'_>,
+    source_points: &Bound<'_, PyAny>,
+    target_points: &Bound<'_, PyAny>,
+    preset: Option<&str>,
+    inlier_threshold_m: Option<f64>,
+    method: Option<&str>,
+    seed: u64,
+    model: Option<&Bound<'_, PyAny>>,
+) -> PyResult<PyRegistration> {
+    check_model(model)?;
+    let config = build_config(preset, None, inlier_threshold_m, method, true, seed)?;
+    let registrar = Registrar::new(config).map_err(|e| to_py(e, Context::Data))?;
+    register_corr(py, &registrar, source_points, target_points, inlier_threshold_m)
+}
+
+/// Reads a PLY file (ascii or binary; float or double x/y/z) as an (N, 3) float32 array.
+/// Raises OSError for a file that cannot be read or is not a valid point cloud.
+#[pyfunction]
+fn read_ply(py: Python<'_>, path: PathBuf) -> PyResult<Bound<'_, PyArray2<f32>>> {
+    let cloud = py
+        .detach(|| -> dfc_core::Result<PointCloud> {
+            let bytes = std::fs::read(&path).map_err(|e| dfc_core::Error::io(&path, e))?;
+            let cloud = dfc_core::io::ply::parse_ply(&bytes, &path)?;
+            cloud.validate(&path.display().to_string())?;
+            Ok(cloud)
+        })
+        .map_err(|e| to_py(e, Context::File))?;
+    points_out(py, &cloud.points)
+}
+
+/// Reads a point cloud (PLY, PCD, XYZ/TXT or NPY, chosen by the extension) as an (N, 3) float32
+/// array. Raises OSError for a file that cannot be read or is not a valid point cloud.
+#[pyfunction]
+fn read_cloud(py: Python<'_>, path: PathBuf) -> PyResult<Bound<'_, PyArray2<f32>>> {
+    let cloud = py.detach(|| dfc_core::io::read_cloud(&path)).map_err(|e| to_py(e, Context::File))?;
+    points_out(py, &cloud.points)
+}
+
+/// Writes points ((N, 3) floats; optionally `normals` of the same shape) as a binary PLY file.
+#[pyfunction]
+#[pyo3(signature = (path, points, *, normals=None))]
+fn write_ply(py: Python<'_>, path: PathBuf, points: &Bound<'_, PyAny>, normals: Option<&Bound<'_, PyAny>>) -> PyResult<()> {
+    let points = points_arg(points, "points")?;
+    let normals = normals.filter(|n| !n.is_none()).map(|n| points_arg(n, "normals")).transpose()?;
+    if let Some(n) = &normals
+        && n.len() != points.len()
+    {
+        return Err(PyValueError::new_err(format!(
+            "`normals` must have one row per point: {} normals for {} points",
+            n.len(),
+            points.len()
+        )));
+    }
+    let cloud = PointCloud { points, normals };
+    py.detach(|| dfc_core::io::write_ply(&path, &cloud)).map_err(|e| to_py(e, Context::File))
+}
+
+/// The dfc module.
+#[pymodule]
+fn _dfc(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("DfcError", m.py().get_type::<DfcError>())?;
+    m.add_class::<PyConfig>()?;
+    m.add_class::<PyRegistrar>()?;
+    m.add_class::<PyRegistration>()?;
+    m.add_function(wrap_pyfunction!(register, m)?)?;
+    m.add_function(wrap_pyfunction!(register_correspondences, m)?)?;
+    m.add_function(wrap_pyfunction!(read_ply, m)?)?;
+    m.add_function(wrap_pyfunction!(read_cloud, m)?)?;
+    m.add_function(wrap_pyfunction!(write_ply, m)?)?;
+    stages::add(m)?;
+    Ok(())
+}

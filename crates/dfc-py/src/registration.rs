@@ -1,0 +1,350 @@
+//! `dfc.Registration`: the result of a registration, a value whether or not it is verified.
+
+use dfc_core::config::Method;
+use dfc_core::geometry::Transform;
+use dfc_core::pipeline::Timings;
+use dfc_core::{Correspondences, Registration};
+use numpy::{PyArray1, PyArray2};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::{PyBytes, PyDict, PyTuple, PyType};
+
+use crate::convert::{matrix_out, points_out, transform_list, transform_out};
+
+/// The result of a registration: `target_from_source` and how far to trust it.
+///
+/// `verified` is False when no reliable transform was found (the best one is still given, with
+/// the `reason`). Picklable; `to_dict()` gives the summary as plain Python values.
+#[pyclass(module = "dfc", name = "Registration", frozen)]
+#[derive(Debug, Clone)]
+pub struct PyRegistration {
+    /// The Rust result.
+    pub inner: Registration,
+}
+
+/// Two (M, 3) float32 arrays: source and target points of correspondences.
+type PointPair<'py> = (Bound<'py, PyArray2<f32>>, Bound<'py, PyArray2<f32>>);
+
+fn timings_dict<'py>(py: Python<'py>, t: &Timings) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    for (k, v) in [
+        ("downsample_ms", t.downsample_ms),
+        ("normals_ms", t.normals_ms),
+        ("features_ms", t.features_ms),
+        ("matching_ms", t.matching_ms),
+        ("solver_ms", t.solver_ms),
+        ("refine_ms", t.refine_ms),
+        ("total_ms", t.total_ms),
+    ] {
+        d.set_item(k, v)?;
+    }
+    Ok(d)
+}
+
+fn get<'py, T: for<'a> FromPyObject<'a, 'py>>(d: &Bound<'py, PyDict>, key: &str) -> PyResult<T> {
+    d.get_item(key)?
+        .ok_or_else(|| PyValueError::new_err(format!("Registration state lacks `{key}`")))?
+        .extract::<T>()
+        .map_err(|e| PyValueError::new_err(format!("Registration state: bad `{key}`: {}", Into::<PyErr>::into(e))))
+}
+
+fn bytes_of(d: &Bound<'_, PyDict>, key: &str) -> PyResult<Vec<u8>> {
+    let b = d
+        .get_item(key)?
+        .ok_or_else(|| PyValueError::new_err(format!("Registration state lacks `{key}`")))?;
+    let b = b.cast::<PyBytes>().map_err(|_| PyValueError::new_err(format!("Registration state: `{key}` must be bytes")))?;
+    Ok(b.as_bytes().to_vec())
+}
+
+fn f32s(bytes: &[u8]) -> Vec<f32> {
+    bytes.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()
+}
+
+fn u32s(bytes: &[u8]) -> Vec<u32> {
+    bytes.chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()
+}
+
+fn points_of(v: &[f32]) -> Vec<[f32; 3]> {
+    v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
+}
+
+impl PyRegistration {
+    /// The summary fields, as plain Python values.
+    fn summary<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let r = &self.inner;
+        let d = PyDict::new(py);
+        d.set_item("target_from_source", transform_list(py, &r.target_from_source)?)?;
+        d.set_item("verified", r.verified)?;
+        d.set_item("reason", r.reason.as_deref())?;
+        d.set_item("method", r.method.name())?;
+        d.set_item("fitness", r.fitness)?;
+        d.set_item("rmse_m", r.rmse_m)?;
+        d.set_item("num_correspondences", r.num_correspondences)?;
+        d.set_item("num_inliers", r.num_inliers)?;
+        d.set_item("inlier_ratio", r.inlier_ratio)?;
+        d.set_item("voxel_size_m", r.voxel_size_m)?;
+        d.set_item("voxel_auto", r.voxel_auto)?;
+        d.set_item("inlier_threshold_m", r.inlier_threshold_m)?;
+        d.set_item("num_source_points", r.num_source_points)?;
+        d.set_item("num_target_points", r.num_target_points)?;
+        d.set_item("icp_iterations", r.icp_iterations)?;
+        d.set_item("num_hypotheses", r.num_hypotheses)?;
+        d.set_item("solver_target_from_source", transform_list(py, &r.solver_target_from_source)?)?;
+        d.set_item("timings", timings_dict(py, &r.timings)?)?;
+        Ok(d)
+    }
+
+    fn from_state_dict(d: &Bound<'_, PyDict>) -> PyResult<Registration> {
+        let method: String = get(d, "method")?;
+        let method = match method.as_str() {
+            "geometric" => Method::Geometric,
+            "ransac" => Method::Ransac,
+            other => return Err(PyValueError::new_err(format!("Registration state: unknown method `{other}`"))),
+        };
+        let t: Bound<'_, PyDict> = get(d, "timings")?;
+        let timings = Timings {
+            downsample_ms: get(&t, "downsample_ms")?,
+            normals_ms: get(&t, "normals_ms")?,
+            features_ms: get(&t, "features_ms")?,
+            matching_ms: get(&t, "matching_ms")?,
+            solver_ms: get(&t, "solver_ms")?,
+            refine_ms: get(&t, "refine_ms")?,
+            total_ms: get(&t, "total_ms")?,
+        };
+        let mask = bytes_of(d, "inlier_mask")?;
+        let correspondences = Correspondences {
+            source: points_of(&f32s(&bytes_of(d, "correspondences_source")?)),
+            target: points_of(&f32s(&bytes_of(d, "correspondences_target")?)),
+            source_index: u32s(&bytes_of(d, "correspondences_source_index")?),
+            target_index: u32s(&bytes_of(d, "correspondences_target_index")?),
+        };
+        Ok(Registration {
+            target_from_source: Transform::from_matrix(&get(d, "target_from_source")?),
+            verified: get(d, "verified")?,
+            reason: get(d, "reason")?,
+            fitness: get(d, "fitness")?,
+            rmse_m: get(d, "rmse_m")?,
+            num_correspondences: get(d, "num_correspondences")?,
+            num_inliers: get(d, "num_inliers")?,
+            inlier_ratio: get(d, "inlier_ratio")?,
+            voxel_size_m: get(d, "voxel_size_m")?,
+            voxel_auto: get(d, "voxel_auto")?,
+            inlier_threshold_m: get(d, "inlier_threshold_m")?,
+            method,
+            num_source_points: get(d, "num_source_points")?,
+            num_target_points: get(d, "num_target_points")?,
+            solver_target_from_source: Transform::from_matrix(&get(d, "solver_target_from_source")?),
+            icp_iterations: get(d, "icp_iterations")?,
+            num_hypotheses: get(d, "num_hypotheses")?,
+            inlier_mask: mask.iter().map(|&b| b != 0).collect(),
+            correspondences,
+            timings,
+        })
+    }
+}
+
+#[pymethods]
+impl PyRegistration {
+    /// The 4x4 float64 matrix T with p_target = T @ p_source (metres).
+    #[getter]
+    fn target_from_source<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        transform_out(py, &self.inner.target_from_source)
+    }
+
+    /// The 3x3 rotation of `target_from_source`.
+    #[getter]
+    fn rotation<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        matrix_out(py, self.inner.target_from_source.rotation.as_flattened(), 3, 3)
+    }
+
+    /// The translation of `target_from_source`, metres, shape (3,).
+    #[getter]
+    fn translation<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, &self.inner.target_from_source.translation)
+    }
+
+    /// The solver's transform before ICP, 4x4 float64.
+    #[getter]
+    fn solver_target_from_source<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        transform_out(py, &self.inner.solver_target_from_source)
+    }
+
+    /// Whether the transform passed verification (enough inliers, non-degenerate support).
+    #[getter]
+    fn verified(&self) -> bool {
+        self.inner.verified
+    }
+
+    /// Why it did not, when it did not.
+    #[getter]
+    fn reason(&self) -> Option<String> {
+        self.inner.reason.clone()
+    }
+
+    /// Fraction of the downsampled source points within the inlier threshold of the target after
+    /// alignment (NaN for `register_correspondences`, which has no clouds).
+    #[getter]
+    fn fitness(&self) -> f64 {
+        self.inner.fitness
+    }
+
+    /// RMS distance of those points to the target, metres (NaN for `register_correspondences`).
+    #[getter]
+    fn rmse_m(&self) -> f64 {
+        self.inner.rmse_m
+    }
+
+    /// Putative correspondences the solver saw.
+    #[getter]
+    fn num_correspondences(&self) -> usize {
+        self.inner.num_correspondences
+    }
+
+    /// Correspondences within the inlier threshold under the solver's transform.
+    #[getter]
+    fn num_inliers(&self) -> usize {
+        self.inner.num_inliers
+    }
+
+    /// `num_inliers / num_correspondences`.
+    #[getter]
+    fn inlier_ratio(&self) -> f64 {
+        self.inner.inlier_ratio
+    }
+
+    /// The voxel size used, metres (NaN for `register_correspondences`).
+    #[getter]
+    fn voxel_size_m(&self) -> f64 {
+        self.inner.voxel_size_m
+    }
+
+    /// Whether the voxel size was chosen from the clouds.
+    #[getter]
+    fn voxel_auto(&self) -> bool {
+        self.inner.voxel_auto
+    }
+
+    /// The inlier threshold tau used, metres.
+    #[getter]
+    fn inlier_threshold_m(&self) -> f64 {
+        self.inner.inlier_threshold_m
+    }
+
+    /// The solver that ran: 'geometric' or 'ransac'.
+    #[getter]
+    fn method(&self) -> &'static str {
+        self.inner.method.name()
+    }
+
+    /// Source points after downsampling.
+    #[getter]
+    fn num_source_points(&self) -> usize {
+        self.inner.num_source_points
+    }
+
+    /// Target points after downsampling.
+    #[getter]
+    fn num_target_points(&self) -> usize {
+        self.inner.num_target_points
+    }
+
+    /// ICP iterations run (0 when refinement is off).
+    #[getter]
+    fn icp_iterations(&self) -> usize {
+        self.inner.icp_iterations
+    }
+
+    /// Hypotheses the solver scored.
+    #[getter]
+    fn num_hypotheses(&self) -> usize {
+        self.inner.num_hypotheses
+    }
+
+    /// Per correspondence: whether it is an inlier under the solver's transform, bool (M,).
+    #[getter]
+    fn inlier_mask<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {
+        PyArray1::from_slice(py, &self.inner.inlier_mask)
+    }
+
+    /// The correspondences the solver saw: (source points (M, 3), target points (M, 3)), float32,
+    /// in their own frames.
+    #[getter]
+    fn correspondences<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<PointPair<'py>> {
+        let c = &self.inner.correspondences;
+        Ok((points_out(py, &c.source)?, points_out(py, &c.target)?))
+    }
+
+    /// Indices of the correspondences in the downsampled source and target clouds, int64 (M, 2).
+    #[getter]
+    fn correspondence_indices<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<i64>>> {
+        let c = &self.inner.correspondences;
+        let flat: Vec<i64> =
+            c.source_index.iter().zip(&c.target_index).flat_map(|(&s, &t)| [i64::from(s), i64::from(t)]).collect();
+        matrix_out(py, &flat, c.source_index.len().min(c.target_index.len()), 2)
+    }
+
+    /// Wall time of each stage, milliseconds: downsample_ms, normals_ms, features_ms,
+    /// matching_ms, solver_ms, refine_ms, total_ms.
+    #[getter]
+    fn timings<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        timings_dict(py, &self.inner.timings)
+    }
+
+    /// The summary as plain Python values (JSON-ready; matrices as nested lists; the
+    /// per-correspondence arrays are left out).
+    fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        self.summary(py)
+    }
+
+    /// Rebuilds a Registration from its pickled state.
+    #[classmethod]
+    fn _from_state(_cls: &Bound<'_, PyType>, state: &Bound<'_, PyDict>) -> PyResult<Self> {
+        Ok(Self { inner: Self::from_state_dict(state)? })
+    }
+
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
+        let d = self.summary(py)?;
+        let r = &self.inner;
+        let c = &r.correspondences;
+        let mask: Vec<u8> = r.inlier_mask.iter().map(|&b| u8::from(b)).collect();
+        let f32_bytes = |v: &[[f32; 3]]| v.as_flattened().iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+        let u32_bytes = |v: &[u32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+        d.set_item("inlier_mask", PyBytes::new(py, &mask))?;
+        d.set_item("correspondences_source", PyBytes::new(py, &f32_bytes(&c.source)))?;
+        d.set_item("correspondences_target", PyBytes::new(py, &f32_bytes(&c.target)))?;
+        d.set_item("correspondences_source_index", PyBytes::new(py, &u32_bytes(&c.source_index)))?;
+        d.set_item("correspondences_target_index", PyBytes::new(py, &u32_bytes(&c.target_index)))?;
+        let ctor = py.get_type::<Self>().getattr("_from_state")?;
+        Ok((ctor, PyTuple::new(py, [d])?))
+    }
+
+    fn __eq__(&self, other: &Bound<'_, PyAny>) -> bool {
+        other.cast::<Self>().is_ok_and(|o| o.get().inner == self.inner)
+    }
+
+    fn __repr__(&self) -> String {
+        let r = &self.inner;
+        let t = r.target_from_source.translation;
+        let status = if r.verified {
+            "verified=True".to_string()
+        } else {
+            format!("verified=False, reason={:?}", r.reason.as_deref().unwrap_or(""))
+        };
+        format!(
+            "Registration({status}, rotation_deg={:.3}, translation_m=[{:.4}, {:.4}, {:.4}], fitness={:.3}, inliers={}/{}, method='{}', voxel_size_m={}, total_ms={:.1})",
+            r.target_from_source.angle_rad().to_degrees(),
+            t[0],
+            t[1],
+            t[2],
+            r.fitness,
+            r.num_inliers,
+            r.num_correspondences,
+            r.method.name(),
+            r.voxel_size_m,
+            r.timings.total_ms
+        )
+    }
+}

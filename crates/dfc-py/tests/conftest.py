@@ -1,0 +1,44 @@
+"""Shared fixtures: the demo pair shipped in the repository, and the pose-error metric."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import dfc
+
+REPO = Path(__file__).resolve().parents[3]
+DEMO = REPO / "tests" / "data" / "demo"
+SOURCE_PLY = DEMO / "cloud_bin_1.ply"
+TARGET_PLY = DEMO / "cloud_bin_0.ply"
+
+
+def pose_error(estimate: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
+    """(RE degrees, TE metres), the 3DMatch convention."""
+    cos = (np.trace(estimate[:3, :3].T @ truth[:3, :3]) - 1.0) / 2.0
+    re = math.degrees(math.acos(min(1.0, max(-1.0, cos))))
+    te = float(np.linalg.norm(estimate[:3, 3] - truth[:3, 3]))
+    return re, te
+
+
+@pytest.fixture(scope="session")
+def source() -> np.ndarray:
+    return dfc.read_ply(SOURCE_PLY)
+
+
+@pytest.fixture(scope="session")
+def target() -> np.ndarray:
+    return dfc.read_ply(TARGET_PLY)
+
+
+@pytest.fixture(scope="session")
+def gt() -> np.ndarray:
+    return np.loadtxt(DEMO / "gt.txt").reshape(4, 4)
+
+
+@pytest.fixture(scope="session")
+def indoor(source: np.ndarray, target: np.ndarray) -> dfc.Registration:
+    return dfc.register(source, target, preset="indoor")

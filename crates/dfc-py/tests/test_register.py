@@ -1,0 +1,155 @@
+"""Registration of the demo pair: thresholds, the result object, the CLI parity, reuse."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import pytest
+
+import dfc
+from conftest import REPO, SOURCE_PLY, TARGET_PLY, pose_error
+
+
+def test_defaults_register_the_demo_pair_within_thresholds(source, target, gt):
+    # The issue's "done when": dfc.register(dfc.read_ply(a), dfc.read_ply(b)).
+    r = dfc.register(source, target)
+    assert r.verified, r.reason
+    re, te = pose_error(r.target_from_source, gt)
+    assert re < 5.0 and te < 0.10, (re, te)
+    assert r.voxel_auto and r.voxel_size_m > 0
+
+
+@pytest.mark.parametrize("method", ["geometric", "ransac"])
+def test_indoor_preset_both_methods(source, target, gt, method):
+    r = dfc.register(source, target, preset="indoor", method=method)
+    assert r.verified, r.reason
+    assert r.method == method
+    re, te = pose_error(r.target_from_source, gt)
+    assert re < 5.0 and te < 0.10, (re, te)
+    assert r.voxel_size_m == 0.05 and not r.voxel_auto
+    assert r.inlier_threshold_m == pytest.approx(0.10)
+
+
+def test_result_fields(indoor):
+    r = indoor
+    t = r.target_from_source
+    assert t.shape == (4, 4) and t.dtype == np.float64
+    np.testing.assert_array_equal(t[3], [0, 0, 0, 1])
+    np.testing.assert_array_equal(r.rotation, t[:3, :3])
+    np.testing.assert_array_equal(r.translation, t[:3, 3])
+    np.testing.assert_allclose(r.rotation @ r.rotation.T, np.eye(3), atol=1e-9)
+    assert r.solver_target_from_source.shape == (4, 4)
+    assert 0.5 < r.fitness <= 1.0 and r.rmse_m > 0
+    m = r.num_correspondences
+    assert r.inlier_mask.shape == (m,) and r.inlier_mask.dtype == np.bool_
+    assert int(r.inlier_mask.sum()) == r.num_inliers
+    assert r.inlier_ratio == pytest.approx(r.num_inliers / m)
+    src, tgt = r.correspondences
+    assert src.shape == tgt.shape == (m, 3) and src.dtype == np.float32
+    idx = r.correspondence_indices
+    assert idx.shape == (m, 2) and idx.dtype == np.int64
+    assert idx[:, 0].max() < r.num_source_points and idx[:, 1].max() < r.num_target_points
+    # The inliers agree with the solver's transform to within tau.
+    s = r.solver_target_from_source
+    moved = src[r.inlier_mask] @ s[:3, :3].T + s[:3, 3]
+    assert np.linalg.norm(moved - tgt[r.inlier_mask], axis=1).max() < r.inlier_threshold_m
+    assert r.reason is None and r.icp_iterations > 0 and r.num_hypotheses > 0
+    assert set(r.timings) == {
+        "downsample_ms", "normals_ms", "features_ms", "matching_ms", "solver_ms", "refine_ms", "total_ms",
+    }
+    assert r.timings["total_ms"] >= r.timings["features_ms"] > 0
+
+
+def test_repr_and_to_dict(indoor):
+    text = repr(indoor)
+    assert text.startswith("Registration(verified=True") and "method='geometric'" in text
+    d = indoor.to_dict()
+    json.dumps(d)  # plain Python values only
+    assert d["target_from_source"] == indoor.target_from_source.tolist()
+    assert d["num_inliers"] == indoor.num_inliers and d["timings"] == indoor.timings
+
+
+def test_outputs_are_fresh_arrays(indoor):
+    t = indoor.target_from_source
+    t[0, 0] = 42.0
+    assert indoor.target_from_source[0, 0] != 42.0
+
+
+def test_refine_and_seed_options(source, target):
+    no_icp = dfc.register(source, target, preset="indoor", refine=False)
+    assert no_icp.icp_iterations == 0
+    np.testing.assert_array_equal(no_icp.target_from_source, no_icp.solver_target_from_source)
+    a = dfc.register(source, target, preset="indoor", method="ransac", seed=3)
+    b = dfc.register(source, target, preset="indoor", method="ransac", seed=3)
+    np.testing.assert_array_equal(a.target_from_source, b.target_from_source)
+
+
+def test_any_float_array_like_is_accepted(source, target, indoor):
+    # float64, Fortran order, a strided view, nested lists: the same points, the same result.
+    as64 = dfc.register(source.astype(np.float64), np.asfortranarray(target), preset="indoor")
+    np.testing.assert_array_equal(as64.target_from_source, indoor.target_from_source)
+    padded = np.zeros((len(source), 6), np.float32)
+    padded[:, ::2] = source
+    strided = dfc.register(padded[:, ::2], target.tolist(), preset="indoor")
+    np.testing.assert_array_equal(strided.target_from_source, indoor.target_from_source)
+
+
+def test_registrar_equals_register_and_is_reusable(source, target, indoor):
+    registrar = dfc.Registrar(dfc.Config(preset="indoor"))
+    assert "voxel_size_m=0.05" in repr(registrar)
+    assert registrar.config == dfc.Config(preset="indoor")
+    for _ in range(2):
+        r = registrar.register(source, target)
+        np.testing.assert_array_equal(r.target_from_source, indoor.target_from_source)
+        same = {k: v for k, v in r.to_dict().items() if k != "timings"}
+        assert same == {k: v for k, v in indoor.to_dict().items() if k != "timings"}
+
+
+def test_swapping_source_and_target_inverts(source, target, indoor):
+    back = dfc.register(target, source, preset="indoor")
+    assert back.verified
+    np.testing.assert_allclose(back.target_from_source @ indoor.target_from_source, np.eye(4), atol=2e-2)
+
+
+def _cli() -> Optional[Path]:
+    env = os.environ.get("DFC_CLI")
+    if env:
+        return Path(env)
+    for profile in ("release", "debug"):
+        exe = REPO / "target" / profile / "dfc"
+        if exe.exists():
+            return exe
+    return None
+
+
+@pytest.mark.parametrize(
+    "flags, kwargs",
+    [
+        (["--preset", "indoor"], {"preset": "indoor"}),
+        (["--preset", "indoor", "--method", "ransac", "--seed", "7"], {"preset": "indoor", "method": "ransac", "seed": 7}),
+        (["--voxel-size-m", "0.04", "--no-refine"], {"voxel_size_m": 0.04, "refine": False}),
+        ([], {}),
+    ],
+)
+def test_equals_the_cli(source, target, flags, kwargs):
+    exe = _cli()
+    if exe is None or not exe.exists():
+        pytest.skip("the dfc CLI is not built: run `cargo build --release -p dfc-cli` or set DFC_CLI")
+    out = subprocess.run(
+        [str(exe), "--json", "register", str(SOURCE_PLY), str(TARGET_PLY), *flags],
+        capture_output=True, text=True, check=False,
+    )
+    assert out.returncode in (0, 1), out.stderr
+    cli = json.loads(out.stdout)
+    r = dfc.register(source, target, **kwargs)
+    # The pipeline is deterministic: the same settings give bit-identical matrices.
+    np.testing.assert_array_equal(np.array(cli["target_from_source"]), r.target_from_source)
+    for key in ("verified", "method", "num_correspondences", "num_inliers", "voxel_size_m", "voxel_auto",
+                "inlier_threshold_m", "num_source_points", "num_target_points", "icp_iterations"):
+        assert cli[key] == getattr(r, key), key
+    assert cli["fitness"] == r.fitness and cli["rmse_m"] == r.rmse_m
