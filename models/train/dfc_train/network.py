@@ -4,7 +4,7 @@ Input: N correspondences (x_i, y_i) in metres, as a [B, N, 6] tensor (source xyz
 and the inlier threshold tau in metres. Output: L2-normalised features [B, N, 256] and a
 confidence (sigmoid) per correspondence [B, N]; the logits are returned too, for the loss.
 
-Stages (choices where the paper is vague are in `models/train/ARCHITECTURE-NOTES.md`):
+Stages (choices where the paper is vague are in `ARCHITECTURE.md` (section "The learned DFC network")):
 
 1. Normalisation per pair, inside the network (so Rust passes raw metres):
    x' = (x - mean(x)) / tau, y' = (y - mean(y)) / tau, m_i = (x'_i, y'_i) in R^6.
