@@ -154,21 +154,42 @@ pub fn refine_public(
 /// the lower index wins. One pass with a small buffer: far cheaper than sorting the row.
 pub fn top_k(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) {
     top.clear();
+    if k == 0 {
+        return;
+    }
     let mut min_val = 0.0f32;
     let mut min_pos = 0usize;
-    for (j, &v) in row.iter().enumerate() {
-        if v <= min_val && (top.len() == k || v <= 0.0) {
-            continue;
+    let mut consider = |j: usize, v: f32, top: &mut Vec<(f32, u32)>, min_val: &mut f32, min_pos: &mut usize| {
+        if v <= *min_val && (top.len() == k || v <= 0.0) {
+            return;
         }
         if top.len() < k {
             top.push((v, j as u32));
             if top.len() == k {
-                (min_pos, min_val) = weakest(top);
+                (*min_pos, *min_val) = weakest(top);
             }
         } else {
-            top[min_pos] = (v, j as u32);
-            (min_pos, min_val) = weakest(top);
+            top[*min_pos] = (v, j as u32);
+            (*min_pos, *min_val) = weakest(top);
         }
+    };
+    // Chunks of 8 are first tested as a whole (a branch-free max): once the buffer is full, most
+    // chunks hold nothing above its minimum and are skipped without a mispredicted branch each.
+    const W: usize = 8;
+    let chunks = row.chunks_exact(W);
+    let tail = chunks.remainder();
+    for (c, chunk) in chunks.enumerate() {
+        let m = chunk.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
+        if m <= min_val && (top.len() == k || m <= 0.0) {
+            continue;
+        }
+        for (o, &v) in chunk.iter().enumerate() {
+            consider(c * W + o, v, top, &mut min_val, &mut min_pos);
+        }
+    }
+    let base = row.len() - tail.len();
+    for (o, &v) in tail.iter().enumerate() {
+        consider(base + o, v, top, &mut min_val, &mut min_pos);
     }
 }
 
