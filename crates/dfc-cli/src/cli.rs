@@ -43,6 +43,9 @@ pub enum Command {
     /// Print the configuration (defaults, a preset, or a config file with flags applied) as TOML.
     #[command(after_help = "Example:\n  dfc config --preset outdoor > outdoor.toml")]
     Config(ConfigArgs),
+    /// Generate synthetic scan pairs with exact ground truth (a pairs.tsv manifest and PLY files).
+    #[command(after_help = "Examples:\n  dfc synth --kind indoor --pairs 100 --overlap 0.3-1 --seed 1 --out synth/3dmatch\n  dfc synth --kind indoor --pairs 100 --overlap 0.1-0.3 --seed 2 --out synth/3dlomatch\n  dfc synth --kind outdoor --pairs 50 --seed 3 --out synth/kitti\n  dfc synth --kind object --pairs 20 --seed 4 --out synth/object\n  dfc synth --stats synth/3dmatch/pairs.tsv   (realism statistics of any manifest)")]
+    Synth(SynthArgs),
 }
 
 /// Options shared by the commands that register.
@@ -142,3 +145,31 @@ pub struct ConfigArgs {
     pub pipeline: PipelineArgs,
 }
 
+/// `dfc synth`.
+#[derive(Debug, Args)]
+pub struct SynthArgs {
+    /// What to scan: indoor (3DMatch-like RGB-D fragments), outdoor (KITTI-like LiDAR sweeps),
+    /// object (Stanford-bunny-like range scans).
+    #[arg(long, value_name = "KIND", default_value = "indoor")]
+    pub kind: String,
+    /// Number of pairs to generate.
+    #[arg(long, value_name = "N", required_unless_present = "stats")]
+    pub pairs: Option<usize>,
+    /// Accepted overlap range LO-HI, fractions (default: 0.3-1 indoor and object, 0-1 outdoor).
+    /// Indoor pairs are labelled 3dmatch (overlap >= 0.3) or 3dlomatch.
+    #[arg(long, value_name = "LO-HI")]
+    pub overlap: Option<String>,
+    /// Master seed: the same seed and options give byte-identical files.
+    #[arg(long, value_name = "S", default_value_t = 0)]
+    pub seed: u64,
+    /// Output folder (created): DIR/pairs.tsv and DIR/clouds/*.ply.
+    #[arg(long, value_name = "DIR", required_unless_present = "stats")]
+    pub out: Option<PathBuf>,
+    /// No sensor noise, quantisation or random dropouts (points lie exactly on the surfaces).
+    #[arg(long)]
+    pub noiseless: bool,
+    /// Instead of generating, print the realism statistics (points, density, overlap, FPFH
+    /// inlier ratio) of every pair of this manifest.
+    #[arg(long, value_name = "MANIFEST", conflicts_with_all = ["pairs", "out"])]
+    pub stats: Option<PathBuf>,
+}

@@ -166,3 +166,27 @@ fn save_correspondences_then_solve_them() {
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("bad.txt") && stderr(&o).contains("expected 6"), "{}", stderr(&o));
 }
+
+#[test]
+fn synth_is_deterministic_and_evaluates() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    for (out, threads) in [(&a, "1"), (&b, "2")] {
+        let o = dfc(&["--threads", threads, "synth", "--kind", "object", "--pairs", "2", "--seed", "5", "--out", out.to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    }
+    let manifest = std::fs::read_to_string(a.join("pairs.tsv")).unwrap();
+    assert_eq!(manifest, std::fs::read_to_string(b.join("pairs.tsv")).unwrap());
+    let pairs = dfc_core::io::manifest::read_pairs_tsv(&a.join("pairs.tsv")).unwrap();
+    assert_eq!(pairs.len(), 2);
+    for p in &pairs {
+        let rel = p.source.strip_prefix(&a).unwrap();
+        assert_eq!(std::fs::read(&p.source).unwrap(), std::fs::read(b.join(rel)).unwrap(), "{rel:?}");
+    }
+    let o = dfc(&["eval", a.join("pairs.tsv").to_str().unwrap(), "--json"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    for bad in [vec!["synth", "--kind", "indoor", "--pairs", "0", "--out", "x"], vec!["synth", "--kind", "indoor", "--pairs", "2", "--overlap", "0.5-0.2", "--out", "x"], vec!["synth", "--kind", "mars", "--pairs", "1", "--out", "x"]] {
+        let o = dfc(&bad);
+        assert_eq!(o.status.code(), Some(2), "{bad:?}: {}", stderr(&o));
+    }
+}

@@ -4,6 +4,7 @@
 mod eval;
 mod register;
 mod solve;
+mod synth;
 
 use anyhow::{Context, Result};
 use dfc_core::Config;
@@ -23,6 +24,7 @@ pub fn run(cli: &Cli) -> Result<u8> {
         Command::Register(args) => register::run(cli, args),
         Command::Eval(args) => eval::run(cli, args),
         Command::Solve(args) => solve::run(cli, args),
+        Command::Synth(args) => synth::run(cli, args),
         Command::Config(args) => {
             let mut config = build_config(cli, &args.pipeline)?;
             if let Some(m) = &args.method {

@@ -1,0 +1,113 @@
+//! `dfc synth`: synthetic pairs with ground truth, and the realism statistics of a manifest.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use dfc_synth::stats::pair_stats;
+use dfc_synth::{Kind, SynthOptions, parse_overlap, write_dataset};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::cli::{Cli, SynthArgs};
+
+/// Runs `dfc synth`; returns the exit code.
+pub fn run(cli: &Cli, args: &SynthArgs) -> Result<u8> {
+    if let Some(manifest) = &args.stats {
+        return stats(cli, manifest);
+    }
+    let kind: Kind = args.kind.parse()?;
+    let mut options = SynthOptions::new(kind, args.seed);
+    if let Some(o) = &args.overlap {
+        options.overlap = Some(parse_overlap(o)?);
+    }
+    options.noise = !args.noiseless;
+    options.validate()?;
+    let pairs = args.pairs.context("--pairs N is required")?;
+    if pairs == 0 {
+        bail!("--pairs must be at least 1");
+    }
+    let out = args.out.as_deref().context("--out DIR is required")?;
+    let bar = ProgressBar::new(pairs as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} pairs, {elapsed} (eta {eta})")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    bar.set_prefix(format!("dfc synth {}", kind.name()));
+    let start = Instant::now();
+    let specs = write_dataset(&options, pairs, out, &|_| bar.inc(1))
+        .with_context(|| format!("cannot generate the pairs in {}", out.display()))?;
+    bar.finish_and_clear();
+    let mut by_dataset: BTreeMap<&str, usize> = BTreeMap::new();
+    for s in &specs {
+        *by_dataset.entry(s.dataset.as_str()).or_default() += 1;
+    }
+    let secs = start.elapsed().as_secs_f64();
+    if cli.json {
+        let counts: serde_json::Map<String, serde_json::Value> =
+            by_dataset.iter().map(|(k, v)| ((*k).to_string(), (*v).into())).collect();
+        let msg = serde_json::json!({"type": "synth", "data": {
+            "kind": kind.name(), "pairs": specs.len(), "datasets": counts, "seed": args.seed,
+            "manifest": out.join("pairs.tsv"), "seconds": secs}});
+        println!("{msg}");
+    } else {
+        let counts: Vec<String> = by_dataset.iter().map(|(k, v)| format!("{k}: {v}")).collect();
+        println!("wrote {} pairs ({}) to {} in {secs:.1} s", specs.len(), counts.join(", "), out.join("pairs.tsv").display());
+    }
+    Ok(0)
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() { f64::NAN } else { v[v.len() / 2] }
+}
+
+/// `dfc synth --stats MANIFEST`.
+fn stats(cli: &Cli, manifest: &Path) -> Result<u8> {
+    let pairs = dfc_core::io::manifest::read_manifest(manifest, None)?;
+    if !cli.json {
+        println!("name\tdataset\tsrc_pts\ttgt_pts\tdensity_m2\toverlap\tcorr\tinlier_ratio");
+    }
+    let mut per: BTreeMap<String, Vec<[f64; 3]>> = BTreeMap::new();
+    for p in &pairs {
+        let source = dfc_core::io::read_cloud(&p.source)?;
+        let target = dfc_core::io::read_cloud(&p.target)?;
+        let s = pair_stats(&source, &target, &p.target_from_source, p.voxel_m, 2.0 * p.voxel_m)?;
+        if cli.json {
+            let msg = serde_json::json!({"type": "pair_stats", "data": {"name": p.name, "dataset": p.dataset,
+                "source_points": s.source_points, "target_points": s.target_points, "density_per_m2": s.density_per_m2,
+                "overlap": s.overlap, "correspondences": s.correspondences, "inlier_ratio": s.inlier_ratio,
+                "voxel_m": p.voxel_m, "inlier_threshold_m": 2.0 * p.voxel_m}});
+            println!("{msg}");
+        } else {
+            println!(
+                "{}\t{}\t{}\t{}\t{:.0}\t{:.3}\t{}\t{:.4}",
+                p.name, p.dataset, s.source_points, s.target_points, s.density_per_m2, s.overlap, s.correspondences, s.inlier_ratio
+            );
+        }
+        per.entry(p.dataset.clone()).or_default().push([s.density_per_m2, s.overlap, s.inlier_ratio]);
+    }
+    for (dataset, rows) in &per {
+        let col = |k: usize| rows.iter().map(|r| r[k]).collect::<Vec<f64>>();
+        let range = |k: usize| {
+            let mut v = col(k);
+            let m = median(&mut v);
+            (v[0], m, v[v.len() - 1])
+        };
+        let (d, o, i) = (range(0), range(1), range(2));
+        if cli.json {
+            let msg = serde_json::json!({"type": "summary", "data": {"dataset": dataset, "pairs": rows.len(),
+                "density_per_m2": {"min": d.0, "median": d.1, "max": d.2},
+                "overlap": {"min": o.0, "median": o.1, "max": o.2},
+                "inlier_ratio": {"min": i.0, "median": i.1, "max": i.2}}});
+            println!("{msg}");
+        } else {
+            println!(
+                "# {dataset} ({} pairs), min / median / max: density {:.0} / {:.0} / {:.0} per m^2, overlap {:.3} / {:.3} / {:.3}, inlier ratio {:.4} / {:.4} / {:.4}",
+                rows.len(), d.0, d.1, d.2, o.0, o.1, o.2, i.0, i.1, i.2
+            );
+        }
+    }
+    Ok(0)
+}
