@@ -30,7 +30,8 @@ fn a_line_is_not_verified() {
 
 #[test]
 fn a_plane_is_not_verified() {
-    let plane: Vec<[f32; 3]> = (0..40_000).map(|i| [(i % 200) as f32 * 0.01, (i / 200) as f32 * 0.01, 0.0]).collect();
+    let plane: Vec<[f32; 3]> =
+        (0..40_000).map(|i| [(i % 200) as f32 * 0.01, (i / 200) as f32 * 0.01, 0.0]).collect();
     assert_eq!(try_register(plane), Ok(false));
 }
 

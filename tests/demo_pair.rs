@@ -28,7 +28,10 @@ fn demo_pair_registers_within_thresholds() {
         c.solver.method = method;
         let r = register(c, &s, &t);
         let e = pose_error(&r.target_from_source, &truth);
-        println!("{method:?}: RE {:.3} deg, TE {:.4} m, {} / {} inliers", e.rotation_deg, e.translation_m, r.num_inliers, r.num_correspondences);
+        println!(
+            "{method:?}: RE {:.3} deg, TE {:.4} m, {} / {} inliers",
+            e.rotation_deg, e.translation_m, r.num_inliers, r.num_correspondences
+        );
         assert!(r.verified, "{:?}", r.reason);
         assert!(e.rotation_deg < 5.0 && e.translation_m < 0.10, "{e:?}");
     }
@@ -60,8 +63,16 @@ fn deterministic_whatever_the_thread_count() {
     assert_eq!(a.correspondences, b.correspondences);
     let mut c = Config::preset("indoor").unwrap();
     c.solver.method = Method::Ransac;
-    let r1 = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap().install(|| register(c.clone(), &s, &t));
-    let r2 = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap().install(|| register(c.clone(), &s, &t));
+    let r1 = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap()
+        .install(|| register(c.clone(), &s, &t));
+    let r2 = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap()
+        .install(|| register(c.clone(), &s, &t));
     assert_eq!(r1.target_from_source, r2.target_from_source);
 }
 

@@ -13,12 +13,16 @@ fn rust_and_onnx_match_the_pytorch_reference() {
     let (shape, corr) = &g["corr"];
     let n = shape[0];
     let tau = g["tau"].1[0];
-    let rows: Vec<[f32; 6]> = corr.chunks_exact(6).map(|r| r.iter().map(|&v| v as f32).collect::<Vec<_>>().try_into().unwrap()).collect();
+    let rows: Vec<[f32; 6]> = corr
+        .chunks_exact(6)
+        .map(|r| r.iter().map(|&v| v as f32).collect::<Vec<_>>().try_into().unwrap())
+        .collect();
 
     let lib = find_onnxruntime(None).expect("run scripts/fetch_onnxruntime.sh first");
     let model = OnnxModel::load(&dfc_tests::models("golden/parity_model.onnx"), &lib, 1).unwrap();
     let out = model.run(&rows, tau as f32).unwrap();
-    let max_diff = |a: &[f32], b: &[f64]| a.iter().zip(b).map(|(x, y)| (f64::from(*x) - y).abs()).fold(0.0, f64::max);
+    let max_diff =
+        |a: &[f32], b: &[f64]| a.iter().zip(b).map(|(x, y)| (f64::from(*x) - y).abs()).fold(0.0, f64::max);
     let dc = max_diff(&out.confidence, &g["confidence"].1);
     let df = max_diff(&out.features, &g["features"].1);
     println!("ONNX vs PyTorch: confidence {dc:.2e}, features {df:.2e}");
@@ -29,7 +33,15 @@ fn rust_and_onnx_match_the_pytorch_reference() {
         rows.iter().map(|r| [r[3], r[4], r[5]]).collect(),
     )
     .unwrap();
-    let p = DfmParams { num_seeds: 200, k: 40, sigma: 1.0, inlier_threshold_m: tau, power_iterations: 20, weighting: Weighting::Power, refine_iterations: 0 };
+    let p = DfmParams {
+        num_seeds: 200,
+        k: 40,
+        sigma: 1.0,
+        inlier_threshold_m: tau,
+        power_iterations: 20,
+        weighting: Weighting::Power,
+        refine_iterations: 0,
+    };
     let (_, trace) = solve_traced(&c, &out.features, 256, &out.confidence, &p).unwrap();
     let seeds: Vec<u32> = g["seeds"].1.iter().map(|&v| v as u32).collect();
     assert_eq!(trace.seeds, seeds, "seeds (confidence gap at the cut: {})", g["seed_conf_gap"].1[0]);

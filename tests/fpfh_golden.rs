@@ -37,7 +37,10 @@ fn fpfh_matches_open3d() {
     let n = got.len() as f64;
     let mean: f64 = per_bin_sum.iter().sum::<f64>() / (n * 33.0);
     let max = per_bin_max.iter().copied().fold(0.0, f64::max);
-    println!("FPFH vs Open3D on {} points: mean |diff| per bin {mean:.3e}, max {max:.3e}, rows within 1e-2: {rows_close}", got.len());
+    println!(
+        "FPFH vs Open3D on {} points: mean |diff| per bin {mean:.3e}, max {max:.3e}, rows within 1e-2: {rows_close}",
+        got.len()
+    );
     for k in 0..33 {
         println!("  bin {k:2}: mean {:.3e}  max {:.3e}", per_bin_sum[k] / n, per_bin_max[k]);
     }

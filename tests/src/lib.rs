@@ -32,7 +32,11 @@ pub fn read_npz(path: &std::path::Path) -> std::collections::HashMap<String, (Ve
         let header = String::from_utf8_lossy(&bytes[start..start + hlen]).to_string();
         let data = &bytes[start + hlen..];
         let shape_text = header.split("'shape': (").nth(1).unwrap().split(')').next().unwrap();
-        let shape: Vec<usize> = shape_text.split(',').filter(|s| !s.trim().is_empty()).map(|s| s.trim().parse().unwrap()).collect();
+        let shape: Vec<usize> = shape_text
+            .split(',')
+            .filter(|s| !s.trim().is_empty())
+            .map(|s| s.trim().parse().unwrap())
+            .collect();
         let values: Vec<f64> = if header.contains("'<f4'") {
             data.chunks_exact(4).map(|c| f64::from(f32::from_le_bytes(c.try_into().unwrap()))).collect()
         } else if header.contains("'<f8'") {

@@ -32,19 +32,27 @@ pub struct Cli {
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Register SOURCE onto TARGET and print `target_from_source`.
-    #[command(after_help = "Examples:\n  dfc register tests/data/demo/cloud_bin_1.ply tests/data/demo/cloud_bin_0.ply --preset indoor --gt tests/data/demo/gt.txt\n  dfc register scan_a.pcd scan_b.pcd --preset outdoor --output a_aligned.ply --json")]
+    #[command(
+        after_help = "Examples:\n  dfc register tests/data/demo/cloud_bin_1.ply tests/data/demo/cloud_bin_0.ply --preset indoor --gt tests/data/demo/gt.txt\n  dfc register scan_a.pcd scan_b.pcd --preset outdoor --output a_aligned.ply --json"
+    )]
     Register(RegisterArgs),
     /// Run every pair of a benchmark manifest and print recall, errors and times.
-    #[command(after_help = "Examples:\n  dfc eval tests/data/demo/pairs.tsv\n  dfc eval ../shared/data/real/pairs.tsv --methods geometric,ransac\n  dfc eval 3DMatch/7-scenes-redkitchen/gt.log --fragments fragments/7-scenes-redkitchen --json")]
+    #[command(
+        after_help = "Examples:\n  dfc eval tests/data/demo/pairs.tsv\n  dfc eval ../shared/data/real/pairs.tsv --methods geometric,ransac\n  dfc eval 3DMatch/7-scenes-redkitchen/gt.log --fragments fragments/7-scenes-redkitchen --json"
+    )]
     Eval(EvalArgs),
     /// Run the robust solver on correspondences you bring (N x 6: source xyz, target xyz).
-    #[command(after_help = "Examples:\n  dfc solve matches.npy --inlier-threshold-m 0.1\n  dfc solve matches.txt --inlier-threshold-m 0.6 --method ransac --json")]
+    #[command(
+        after_help = "Examples:\n  dfc solve matches.npy --inlier-threshold-m 0.1\n  dfc solve matches.txt --inlier-threshold-m 0.6 --method ransac --json"
+    )]
     Solve(SolveArgs),
     /// Print the configuration (defaults, a preset, or a config file with flags applied) as TOML.
     #[command(after_help = "Example:\n  dfc config --preset outdoor > outdoor.toml")]
     Config(ConfigArgs),
     /// Generate synthetic scan pairs with exact ground truth (a pairs.tsv manifest and PLY files).
-    #[command(after_help = "Examples:\n  dfc synth --kind indoor --pairs 100 --overlap 0.3-1 --seed 1 --out synth/3dmatch\n  dfc synth --kind indoor --pairs 100 --overlap 0.1-0.3 --seed 2 --out synth/3dlomatch\n  dfc synth --kind outdoor --pairs 50 --seed 3 --out synth/kitti\n  dfc synth --kind object --pairs 20 --seed 4 --out synth/object\n  dfc synth --stats synth/3dmatch/pairs.tsv   (realism statistics of any manifest)")]
+    #[command(
+        after_help = "Examples:\n  dfc synth --kind indoor --pairs 100 --overlap 0.3-1 --seed 1 --out synth/3dmatch\n  dfc synth --kind indoor --pairs 100 --overlap 0.1-0.3 --seed 2 --out synth/3dlomatch\n  dfc synth --kind outdoor --pairs 50 --seed 3 --out synth/kitti\n  dfc synth --kind object --pairs 20 --seed 4 --out synth/object\n  dfc synth --stats synth/3dmatch/pairs.tsv   (realism statistics of any manifest)"
+    )]
     Synth(SynthArgs),
 }
 

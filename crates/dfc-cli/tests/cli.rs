@@ -45,7 +45,14 @@ fn register_demo_pair_plain_and_json() {
 fn output_writes_the_aligned_source() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("aligned.ply");
-    let o = dfc(&["register", &data("demo/cloud_bin_1.ply"), &data("demo/cloud_bin_0.ply"), "--output", out.to_str().unwrap(), "--no-refine"]);
+    let o = dfc(&[
+        "register",
+        &data("demo/cloud_bin_1.ply"),
+        &data("demo/cloud_bin_0.ply"),
+        "--output",
+        out.to_str().unwrap(),
+        "--no-refine",
+    ]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let aligned = dfc_core::io::read_cloud(&out).unwrap();
     let source = dfc_core::io::read_cloud(data("demo/cloud_bin_1.ply")).unwrap();
@@ -56,11 +63,16 @@ fn output_writes_the_aligned_source() {
 fn eval_demo_manifest_json_lines() {
     let o = dfc(&["eval", &data("demo/pairs.tsv"), "--methods", "geometric,ransac", "--json"]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
-    let lines: Vec<serde_json::Value> = stdout(&o).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let lines: Vec<serde_json::Value> =
+        stdout(&o).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     let pairs: Vec<_> = lines.iter().filter(|l| l["type"] == "pair").collect();
     assert_eq!(pairs.len(), 2);
     assert!(pairs.iter().all(|p| p["data"]["success"] == true));
-    assert!(lines.iter().any(|l| l["type"] == "summary" && l["data"]["dataset"] == "all" && l["data"]["recall"] == 1.0));
+    assert!(
+        lines
+            .iter()
+            .any(|l| l["type"] == "summary" && l["data"]["dataset"] == "all" && l["data"]["recall"] == 1.0)
+    );
 }
 
 fn write(dir: &Path, name: &str, bytes: &[u8]) -> String {
@@ -152,10 +164,28 @@ fn config_prints_toml_that_reads_back() {
 fn save_correspondences_then_solve_them() {
     let dir = tempfile::tempdir().unwrap();
     let npy = dir.path().join("corr.npy");
-    let o = dfc(&["register", &data("demo/cloud_bin_1.ply"), &data("demo/cloud_bin_0.ply"), "--preset", "indoor", "--save-correspondences", npy.to_str().unwrap()]);
+    let o = dfc(&[
+        "register",
+        &data("demo/cloud_bin_1.ply"),
+        &data("demo/cloud_bin_0.ply"),
+        "--preset",
+        "indoor",
+        "--save-correspondences",
+        npy.to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     for method in ["geometric", "ransac"] {
-        let o = dfc(&["solve", npy.to_str().unwrap(), "--inlier-threshold-m", "0.1", "--method", method, "--gt", &data("demo/gt.txt"), "--json"]);
+        let o = dfc(&[
+            "solve",
+            npy.to_str().unwrap(),
+            "--inlier-threshold-m",
+            "0.1",
+            "--method",
+            method,
+            "--gt",
+            &data("demo/gt.txt"),
+            "--json",
+        ]);
         assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
         let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
         assert!(v["gt"]["re_deg"].as_f64().unwrap() < 5.0, "{v}");
@@ -172,7 +202,19 @@ fn synth_is_deterministic_and_evaluates() {
     let dir = tempfile::tempdir().unwrap();
     let (a, b) = (dir.path().join("a"), dir.path().join("b"));
     for (out, threads) in [(&a, "1"), (&b, "2")] {
-        let o = dfc(&["--threads", threads, "synth", "--kind", "object", "--pairs", "2", "--seed", "5", "--out", out.to_str().unwrap()]);
+        let o = dfc(&[
+            "--threads",
+            threads,
+            "synth",
+            "--kind",
+            "object",
+            "--pairs",
+            "2",
+            "--seed",
+            "5",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
         assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     }
     let manifest = std::fs::read_to_string(a.join("pairs.tsv")).unwrap();
@@ -185,7 +227,11 @@ fn synth_is_deterministic_and_evaluates() {
     }
     let o = dfc(&["eval", a.join("pairs.tsv").to_str().unwrap(), "--json"]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
-    for bad in [vec!["synth", "--kind", "indoor", "--pairs", "0", "--out", "x"], vec!["synth", "--kind", "indoor", "--pairs", "2", "--overlap", "0.5-0.2", "--out", "x"], vec!["synth", "--kind", "mars", "--pairs", "1", "--out", "x"]] {
+    for bad in [
+        vec!["synth", "--kind", "indoor", "--pairs", "0", "--out", "x"],
+        vec!["synth", "--kind", "indoor", "--pairs", "2", "--overlap", "0.5-0.2", "--out", "x"],
+        vec!["synth", "--kind", "mars", "--pairs", "1", "--out", "x"],
+    ] {
         let o = dfc(&bad);
         assert_eq!(o.status.code(), Some(2), "{bad:?}: {}", stderr(&o));
     }

@@ -28,7 +28,9 @@ fn stages(c: &mut Criterion) {
     let mut g = c.benchmark_group("stages");
     g.sample_size(20);
     g.throughput(Throughput::Elements(source.len() as u64));
-    g.bench_function("ply_read", |b| b.iter(|| dfc_core::io::ply::parse_ply(black_box(&bytes), &src_path).unwrap()));
+    g.bench_function("ply_read", |b| {
+        b.iter(|| dfc_core::io::ply::parse_ply(black_box(&bytes), &src_path).unwrap())
+    });
     g.bench_function("voxel_down", |b| b.iter(|| voxel_down(black_box(&source), voxel).unwrap()));
 
     let s = voxel_down(&source, voxel).unwrap();
@@ -36,32 +38,58 @@ fn stages(c: &mut Criterion) {
     let si = PointIndex::new(&s.points).unwrap();
     let ti = PointIndex::new(&t.points).unwrap();
     g.throughput(Throughput::Elements(s.len() as u64));
-    g.bench_function("normals", |b| b.iter(|| estimate_normals(&s.points, &si, 2.0 * voxel, 30, NormalOrientation::TowardsCentroid)));
+    g.bench_function("normals", |b| {
+        b.iter(|| estimate_normals(&s.points, &si, 2.0 * voxel, 30, NormalOrientation::TowardsCentroid))
+    });
     let sn = estimate_normals(&s.points, &si, 2.0 * voxel, 30, NormalOrientation::TowardsCentroid);
     let tn = estimate_normals(&t.points, &ti, 2.0 * voxel, 30, NormalOrientation::TowardsCentroid);
     g.bench_function("fpfh", |b| b.iter(|| compute_fpfh(&s.points, &sn, &si, 5.0 * voxel, 100)));
     let sf = compute_fpfh(&s.points, &sn, &si, 5.0 * voxel, 100);
     let tf = compute_fpfh(&t.points, &tn, &ti, 5.0 * voxel, 100);
     let opts = MatchOptions { mutual: false, max_correspondences: 5000, seed: 0 };
-    g.bench_function("matching_5000", |b| b.iter(|| match_features(&s.points, &sf, &t.points, &tf, &opts).unwrap()));
+    g.bench_function("matching_5000", |b| {
+        b.iter(|| match_features(&s.points, &sf, &t.points, &tf, &opts).unwrap())
+    });
     let corr = match_features(&s.points, &sf, &t.points, &tf, &opts).unwrap();
 
     g.throughput(Throughput::Elements(corr.len() as u64));
     let tau = 0.1;
-    let cp = ConsistencyParams { num_seeds: 200, k: 40, sigma_m: tau, nms_radius_m: tau, inlier_threshold_m: tau, power_iterations: 20, refine_iterations: 20 };
+    let cp = ConsistencyParams {
+        num_seeds: 200,
+        k: 40,
+        sigma_m: tau,
+        nms_radius_m: tau,
+        inlier_threshold_m: tau,
+        power_iterations: 20,
+        refine_iterations: 20,
+    };
     g.bench_function("solver_geometric", |b| b.iter(|| consistency::solve(black_box(&corr), &cp).unwrap()));
     let one = ConsistencyParams { num_seeds: 1, ..cp };
-    g.bench_function("solver_geometric_1_seed", |b| b.iter(|| consistency::solve(black_box(&corr), &one).unwrap()));
+    g.bench_function("solver_geometric_1_seed", |b| {
+        b.iter(|| consistency::solve(black_box(&corr), &one).unwrap())
+    });
     let single = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
-    g.bench_function("solver_geometric_1_thread", |b| b.iter(|| single.install(|| consistency::solve(black_box(&corr), &cp).unwrap())));
-    let rp = RansacParams { max_iterations: 100_000, confidence: 0.999, edge_ratio: 0.9, inlier_threshold_m: tau, seed: 0 };
+    g.bench_function("solver_geometric_1_thread", |b| {
+        b.iter(|| single.install(|| consistency::solve(black_box(&corr), &cp).unwrap()))
+    });
+    let rp = RansacParams {
+        max_iterations: 100_000,
+        confidence: 0.999,
+        edge_ratio: 0.9,
+        inlier_threshold_m: tau,
+        seed: 0,
+    };
     g.bench_function("solver_ransac_100k", |b| b.iter(|| ransac::solve(black_box(&corr), &rp).unwrap()));
     let idx: Vec<u32> = (0..41).collect();
     let w = vec![1.0; 41];
     g.throughput(Throughput::Elements(41));
-    g.bench_function("procrustes_41", |b| b.iter(|| dfc_core::solver::svd::weighted_procrustes(&corr.source, &corr.target, black_box(&idx), &w)));
+    g.bench_function("procrustes_41", |b| {
+        b.iter(|| dfc_core::solver::svd::weighted_procrustes(&corr.source, &corr.target, black_box(&idx), &w))
+    });
     let m: Vec<f32> = (0..41 * 41).map(|i| ((i * 7919) % 101) as f32 / 101.0).collect();
-    g.bench_function("principal_vector_41", |b| b.iter(|| consistency::principal_vector(black_box(&m), 41, 20)));
+    g.bench_function("principal_vector_41", |b| {
+        b.iter(|| consistency::principal_vector(black_box(&m), 41, 20))
+    });
     g.throughput(Throughput::Elements(corr.len() as u64));
     let soa = dfc_core::solver::compatibility::SoaCorrespondences::new(&corr);
     g.bench_function("compatibility_degrees", |b| b.iter(|| soa.degrees(100.0)));
@@ -72,16 +100,30 @@ fn stages(c: &mut Criterion) {
     g.bench_function("top_k_40", |b| b.iter(|| consistency::top_k(black_box(&row), 40, &mut top)));
     let m34 = dfc_core::geometry::Transform::IDENTITY.to_f32();
     g.bench_function("count_inliers", |b| b.iter(|| soa.count_inliers(black_box(&m34), 0.01)));
-    g.bench_function("local_matrix_41", |b| b.iter(|| {
-        let mut s = 0.0f32;
-        for a in 0..41 { for c in (a + 1)..41 { s += soa.pair(black_box(a * 3), c * 5, 100.0); } }
-        s
-    }));
+    g.bench_function("local_matrix_41", |b| {
+        b.iter(|| {
+            let mut s = 0.0f32;
+            for a in 0..41 {
+                for c in (a + 1)..41 {
+                    s += soa.pair(black_box(a * 3), c * 5, 100.0);
+                }
+            }
+            s
+        })
+    });
 
     let init = consistency::solve(&corr, &cp).unwrap().target_from_source;
-    let ip = IcpParams { method: IcpMethod::PointToPlane, max_correspondence_distance_m: 1.5 * voxel, max_iterations: 30, tolerance_rad: 1e-6, tolerance_m: 1e-6 };
+    let ip = IcpParams {
+        method: IcpMethod::PointToPlane,
+        max_correspondence_distance_m: 1.5 * voxel,
+        max_iterations: 30,
+        tolerance_rad: 1e-6,
+        tolerance_m: 1e-6,
+    };
     g.throughput(Throughput::Elements(s.len() as u64));
-    g.bench_function("icp_point_to_plane", |b| b.iter(|| icp(&s.points, &t.points, Some(&tn), &ti, &init, &ip)));
+    g.bench_function("icp_point_to_plane", |b| {
+        b.iter(|| icp(&s.points, &t.points, Some(&tn), &ti, &init, &ip))
+    });
     g.finish();
 
     let mut g = c.benchmark_group("pipeline");
@@ -91,7 +133,9 @@ fn stages(c: &mut Criterion) {
         let mut config = Config::preset("indoor").unwrap();
         config.solver.method = method;
         let r = Registrar::new(config).unwrap();
-        g.bench_function(format!("demo_pair_{}", method.name()), |b| b.iter(|| r.register(&source, &target).unwrap()));
+        g.bench_function(format!("demo_pair_{}", method.name()), |b| {
+            b.iter(|| r.register(&source, &target).unwrap())
+        });
     }
     g.finish();
     let _ = PointCloud::default();
@@ -126,11 +170,29 @@ fn solver_sweep(c: &mut Criterion) {
         let corr = synthetic(n, 0.05, 1);
         g.throughput(Throughput::Elements(n as u64));
         for seeds in [100usize, 200, 500] {
-            let cp = ConsistencyParams { num_seeds: seeds, k: 40, sigma_m: tau, nms_radius_m: tau, inlier_threshold_m: tau, power_iterations: 20, refine_iterations: 20 };
-            g.bench_function(format!("geometric_n{n}_seeds{seeds}"), |b| b.iter(|| consistency::solve(black_box(&corr), &cp).unwrap()));
+            let cp = ConsistencyParams {
+                num_seeds: seeds,
+                k: 40,
+                sigma_m: tau,
+                nms_radius_m: tau,
+                inlier_threshold_m: tau,
+                power_iterations: 20,
+                refine_iterations: 20,
+            };
+            g.bench_function(format!("geometric_n{n}_seeds{seeds}"), |b| {
+                b.iter(|| consistency::solve(black_box(&corr), &cp).unwrap())
+            });
         }
-        let rp = RansacParams { max_iterations: 100_000, confidence: 0.999, edge_ratio: 0.9, inlier_threshold_m: tau, seed: 0 };
-        g.bench_function(format!("ransac_n{n}"), |b| b.iter(|| ransac::solve(black_box(&corr), &rp).unwrap()));
+        let rp = RansacParams {
+            max_iterations: 100_000,
+            confidence: 0.999,
+            edge_ratio: 0.9,
+            inlier_threshold_m: tau,
+            seed: 0,
+        };
+        g.bench_function(format!("ransac_n{n}"), |b| {
+            b.iter(|| ransac::solve(black_box(&corr), &rp).unwrap())
+        });
     }
     g.finish();
 }

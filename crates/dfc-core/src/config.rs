@@ -295,7 +295,10 @@ impl Config {
         positive("features.normal_radius_voxels", self.features.normal_radius_voxels)?;
         positive("features.fpfh_radius_voxels", self.features.fpfh_radius_voxels)?;
         positive("solver.sigma_tau", self.solver.sigma_tau)?;
-        positive("refine.max_correspondence_distance_voxels", self.refine.max_correspondence_distance_voxels)?;
+        positive(
+            "refine.max_correspondence_distance_voxels",
+            self.refine.max_correspondence_distance_voxels,
+        )?;
         if !(self.solver.nms_radius_tau.is_finite() && self.solver.nms_radius_tau >= 0.0) {
             return Err(Error::Config("`solver.nms_radius_tau` must be >= 0".into()));
         }
@@ -344,7 +347,9 @@ mod tests {
         assert_eq!(c.seed, 7);
         assert_eq!(c.solver.method, Method::Ransac);
         assert_eq!(c.solver.num_seeds, 200);
-        assert!(Config::from_toml("[solver]\nnum_seedz = 3\n").unwrap_err().to_string().contains("num_seedz"));
+        assert!(
+            Config::from_toml("[solver]\nnum_seedz = 3\n").unwrap_err().to_string().contains("num_seedz")
+        );
         assert!(Config::from_toml("[preprocess]\nvoxel_size_m = -1.0\n").is_err());
     }
 }

@@ -13,10 +13,10 @@ use crate::geometry::voxel::count_voxels;
 use crate::geometry::{Transform, estimate_normals, voxel_down};
 use crate::matching::{MatchOptions, PointIndex, match_features};
 use crate::refine::{IcpParams, icp};
+use crate::solver::SolverResult;
 use crate::solver::consistency::{self, ConsistencyParams};
 use crate::solver::ransac::{self, RansacParams};
 use crate::solver::verify::{degeneracy, principal_spreads};
-use crate::solver::SolverResult;
 
 /// Wall time of each stage, milliseconds.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -188,8 +188,24 @@ impl Registrar {
         let f = &cfg.features;
         let normal_radius = f.normal_radius_voxels * voxel;
         let (sn, tn) = rayon::join(
-            || estimate_normals(&src.points, &si, normal_radius, f.normal_max_neighbors, f.normal_orientation),
-            || estimate_normals(&tgt.points, &ti, normal_radius, f.normal_max_neighbors, f.normal_orientation),
+            || {
+                estimate_normals(
+                    &src.points,
+                    &si,
+                    normal_radius,
+                    f.normal_max_neighbors,
+                    f.normal_orientation,
+                )
+            },
+            || {
+                estimate_normals(
+                    &tgt.points,
+                    &ti,
+                    normal_radius,
+                    f.normal_max_neighbors,
+                    f.normal_orientation,
+                )
+            },
         );
         timings.normals_ms = ms(t);
 
@@ -242,9 +258,8 @@ impl Registrar {
         timings.refine_ms = ms(t);
 
         let (fitness, rmse_m) = overlap(&src.points, &ti, &final_t, tau);
-        let (num_inliers, inlier_mask, num_hypotheses) = outcome
-            .result
-            .map_or((0, Vec::new(), 0), |r| (r.num_inliers, r.inlier_mask, r.num_hypotheses));
+        let (num_inliers, inlier_mask, num_hypotheses) =
+            outcome.result.map_or((0, Vec::new(), 0), |r| (r.num_inliers, r.inlier_mask, r.num_hypotheses));
         timings.total_ms = ms(t0);
         Ok(Registration {
             target_from_source: final_t,
@@ -304,13 +319,23 @@ impl Registrar {
             None => (false, Some(format!("only {} correspondences; at least 3 are needed", corr.len()))),
             Some(r) if r.num_inliers < min_inliers => (
                 false,
-                Some(format!("only {} inlier correspondences (at least {min_inliers} needed)", r.num_inliers)),
+                Some(format!(
+                    "only {} inlier correspondences (at least {min_inliers} needed)",
+                    r.num_inliers
+                )),
             ),
             Some(r) => {
-                let support: Vec<_> = corr.source.iter().zip(&r.inlier_mask).filter(|(_, m)| **m).map(|(p, _)| *p).collect();
+                let support: Vec<_> =
+                    corr.source.iter().zip(&r.inlier_mask).filter(|(_, m)| **m).map(|(p, _)| *p).collect();
                 let spread = principal_spreads(&support);
                 if spread[1] < tau_m {
-                    (false, Some(format!("the inlier correspondences lie on a line (spread {:.3} m), so the rotation about it is not determined", spread[1])))
+                    (
+                        false,
+                        Some(format!(
+                            "the inlier correspondences lie on a line (spread {:.3} m), so the rotation about it is not determined",
+                            spread[1]
+                        )),
+                    )
                 } else {
                     (true, None)
                 }

@@ -25,7 +25,9 @@ pub fn value_to_py<'py>(py: Python<'py>, v: &Value) -> PyResult<Bound<'py, PyAny
             }
         }
         Value::String(s) => PyString::new(py, s).into_any(),
-        Value::Array(a) => PyList::new(py, a.iter().map(|x| value_to_py(py, x)).collect::<PyResult<Vec<_>>>()?)?.into_any(),
+        Value::Array(a) => {
+            PyList::new(py, a.iter().map(|x| value_to_py(py, x)).collect::<PyResult<Vec<_>>>()?)?.into_any()
+        }
         Value::Object(m) => {
             let d = PyDict::new(py);
             for (k, x) in m {
@@ -90,7 +92,9 @@ pub fn parse_method(name: &str) -> PyResult<Method> {
         "geometric" => Ok(Method::Geometric),
         "ransac" => Ok(Method::Ransac),
         "dfc" => Err(DfcError::new_err(NO_MODEL)),
-        other => Err(PyValueError::new_err(format!("`method` must be 'geometric' or 'ransac', got '{other}'"))),
+        other => {
+            Err(PyValueError::new_err(format!("`method` must be 'geometric' or 'ransac', got '{other}'")))
+        }
     }
 }
 
@@ -180,11 +184,14 @@ impl PyConfig {
     #[classmethod]
     fn from_dict(_cls: &Bound<'_, PyType>, data: &Bound<'_, PyAny>) -> PyResult<Self> {
         if !data.is_instance_of::<PyDict>() {
-            return Err(PyTypeError::new_err(format!("`data` must be a dict, got {}", data.get_type().name()?)));
+            return Err(PyTypeError::new_err(format!(
+                "`data` must be a dict, got {}",
+                data.get_type().name()?
+            )));
         }
         let value = py_to_value(data, "")?;
-        let inner: Config =
-            serde_json::from_value(value).map_err(|e| PyValueError::new_err(format!("invalid configuration: {e}")))?;
+        let inner: Config = serde_json::from_value(value)
+            .map_err(|e| PyValueError::new_err(format!("invalid configuration: {e}")))?;
         inner.validate().map_err(|e| to_py(e, Context::Data))?;
         Ok(Self { inner })
     }

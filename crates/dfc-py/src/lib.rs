@@ -9,7 +9,10 @@
 //! at once); the result is turned into numpy arrays or a [`registration::PyRegistration`].
 //! Errors map to Python exceptions as [`error`] documents.
 
-#![allow(clippy::doc_markdown, reason = "the doc comments are the Python docstrings, written for Python readers")]
+#![allow(
+    clippy::doc_markdown,
+    reason = "the doc comments are the Python docstrings, written for Python readers"
+)]
 #![allow(clippy::needless_pass_by_value, reason = "pyo3 extracts arguments such as paths as owned values")]
 
 // No `#![allow(unsafe_code)]`: the workspace's `unsafe_code = "deny"` holds here too (the pyo3
@@ -43,7 +46,12 @@ struct PyRegistrar {
     inner: Arc<Registrar>,
 }
 
-fn register_clouds(py: Python<'_>, registrar: &Registrar, source: &Bound<'_, PyAny>, target: &Bound<'_, PyAny>) -> PyResult<PyRegistration> {
+fn register_clouds(
+    py: Python<'_>,
+    registrar: &Registrar,
+    source: &Bound<'_, PyAny>,
+    target: &Bound<'_, PyAny>,
+) -> PyResult<PyRegistration> {
     let source = PointCloud::new(points_arg(source, "source")?);
     let target = PointCloud::new(points_arg(target, "target")?);
     let r = py.detach(|| registrar.register(&source, &target)).map_err(|e| to_py(e, Context::Data))?;
@@ -78,9 +86,10 @@ fn register_corr(
         let outcome = registrar.solve_correspondences(&corr, tau);
         let solver_ms = t0.elapsed().as_secs_f64() * 1e3;
         let n = corr.len();
-        let (t, num_inliers, inlier_mask, num_hypotheses) = outcome
-            .result
-            .map_or((Transform::IDENTITY, 0, vec![false; n], 0), |r| (r.target_from_source, r.num_inliers, r.inlier_mask, r.num_hypotheses));
+        let (t, num_inliers, inlier_mask, num_hypotheses) =
+            outcome.result.map_or((Transform::IDENTITY, 0, vec![false; n], 0), |r| {
+                (r.target_from_source, r.num_inliers, r.inlier_mask, r.num_hypotheses)
+            });
         Ok(Registration {
             target_from_source: t,
             verified: outcome.verified,
@@ -124,7 +133,12 @@ impl PyRegistrar {
     }
 
     /// Registers `source` onto `target` ((N, 3) float arrays); the GIL is released meanwhile.
-    fn register(&self, py: Python<'_>, source: &Bound<'_, PyAny>, target: &Bound<'_, PyAny>) -> PyResult<PyRegistration> {
+    fn register(
+        &self,
+        py: Python<'_>,
+        source: &Bound<'_, PyAny>,
+        target: &Bound<'_, PyAny>,
+    ) -> PyResult<PyRegistration> {
         register_clouds(py, &self.inner, source, target)
     }
 
@@ -230,7 +244,12 @@ fn read_cloud(py: Python<'_>, path: PathBuf) -> PyResult<Bound<'_, PyArray2<f32>
 /// Writes points ((N, 3) floats; optionally `normals` of the same shape) as a binary PLY file.
 #[pyfunction]
 #[pyo3(signature = (path, points, *, normals=None))]
-fn write_ply(py: Python<'_>, path: PathBuf, points: &Bound<'_, PyAny>, normals: Option<&Bound<'_, PyAny>>) -> PyResult<()> {
+fn write_ply(
+    py: Python<'_>,
+    path: PathBuf,
+    points: &Bound<'_, PyAny>,
+    normals: Option<&Bound<'_, PyAny>>,
+) -> PyResult<()> {
     let points = points_arg(points, "points")?;
     let normals = normals.filter(|n| !n.is_none()).map(|n| points_arg(n, "normals")).transpose()?;
     if let Some(n) = &normals

@@ -45,14 +45,17 @@ fn get<'py, T: for<'a> FromPyObject<'a, 'py>>(d: &Bound<'py, PyDict>, key: &str)
     d.get_item(key)?
         .ok_or_else(|| PyValueError::new_err(format!("Registration state lacks `{key}`")))?
         .extract::<T>()
-        .map_err(|e| PyValueError::new_err(format!("Registration state: bad `{key}`: {}", Into::<PyErr>::into(e))))
+        .map_err(|e| {
+            PyValueError::new_err(format!("Registration state: bad `{key}`: {}", Into::<PyErr>::into(e)))
+        })
 }
 
 fn bytes_of(d: &Bound<'_, PyDict>, key: &str) -> PyResult<Vec<u8>> {
-    let b = d
-        .get_item(key)?
-        .ok_or_else(|| PyValueError::new_err(format!("Registration state lacks `{key}`")))?;
-    let b = b.cast::<PyBytes>().map_err(|_| PyValueError::new_err(format!("Registration state: `{key}` must be bytes")))?;
+    let b =
+        d.get_item(key)?.ok_or_else(|| PyValueError::new_err(format!("Registration state lacks `{key}`")))?;
+    let b = b
+        .cast::<PyBytes>()
+        .map_err(|_| PyValueError::new_err(format!("Registration state: `{key}` must be bytes")))?;
     Ok(b.as_bytes().to_vec())
 }
 
@@ -99,7 +102,9 @@ impl PyRegistration {
         let method = match method.as_str() {
             "geometric" => Method::Geometric,
             "ransac" => Method::Ransac,
-            other => return Err(PyValueError::new_err(format!("Registration state: unknown method `{other}`"))),
+            other => {
+                return Err(PyValueError::new_err(format!("Registration state: unknown method `{other}`")));
+            }
         };
         let t: Bound<'_, PyDict> = get(d, "timings")?;
         let timings = Timings {
@@ -269,10 +274,7 @@ impl PyRegistration {
     /// The correspondences the solver saw: (source points (M, 3), target points (M, 3)), float32,
     /// in their own frames.
     #[getter]
-    fn correspondences<'py>(
-        &self,
-        py: Python<'py>,
-    ) -> PyResult<PointPair<'py>> {
+    fn correspondences<'py>(&self, py: Python<'py>) -> PyResult<PointPair<'py>> {
         let c = &self.inner.correspondences;
         Ok((points_out(py, &c.source)?, points_out(py, &c.target)?))
     }
@@ -281,8 +283,12 @@ impl PyRegistration {
     #[getter]
     fn correspondence_indices<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<i64>>> {
         let c = &self.inner.correspondences;
-        let flat: Vec<i64> =
-            c.source_index.iter().zip(&c.target_index).flat_map(|(&s, &t)| [i64::from(s), i64::from(t)]).collect();
+        let flat: Vec<i64> = c
+            .source_index
+            .iter()
+            .zip(&c.target_index)
+            .flat_map(|(&s, &t)| [i64::from(s), i64::from(t)])
+            .collect();
         matrix_out(py, &flat, c.source_index.len().min(c.target_index.len()), 2)
     }
 
@@ -310,7 +316,8 @@ impl PyRegistration {
         let r = &self.inner;
         let c = &r.correspondences;
         let mask: Vec<u8> = r.inlier_mask.iter().map(|&b| u8::from(b)).collect();
-        let f32_bytes = |v: &[[f32; 3]]| v.as_flattened().iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+        let f32_bytes =
+            |v: &[[f32; 3]]| v.as_flattened().iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
         let u32_bytes = |v: &[u32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
         d.set_item("inlier_mask", PyBytes::new(py, &mask))?;
         d.set_item("correspondences_source", PyBytes::new(py, &f32_bytes(&c.source)))?;

@@ -2,7 +2,9 @@
 //! normals, FPFH, descriptor matching.
 
 use dfc_core::features::{Fpfh, compute_fpfh};
-use dfc_core::geometry::{NormalOrientation, estimate_normals as core_normals, voxel_down as core_voxel_down};
+use dfc_core::geometry::{
+    NormalOrientation, estimate_normals as core_normals, voxel_down as core_voxel_down,
+};
 use dfc_core::matching::{MatchOptions, PointIndex, match_features as core_match};
 use dfc_core::{Point, PointCloud};
 use numpy::PyArray2;
@@ -46,7 +48,11 @@ fn orientation_arg(obj: &Bound<'_, PyAny>) -> PyResult<NormalOrientation> {
 /// Downsamples `points` ((N, 3) floats) to one point (the centroid) per occupied voxel of edge
 /// `voxel_size_m` metres; returns (M, 3) float32, sorted by voxel.
 #[pyfunction]
-fn voxel_down<'py>(py: Python<'py>, points: &Bound<'py, PyAny>, voxel_size_m: f64) -> PyResult<Bound<'py, PyArray2<f32>>> {
+fn voxel_down<'py>(
+    py: Python<'py>,
+    points: &Bound<'py, PyAny>,
+    voxel_size_m: f64,
+) -> PyResult<Bound<'py, PyArray2<f32>>> {
     let voxel = positive("voxel_size_m", voxel_size_m)?;
     let cloud = PointCloud::new(points_arg(points, "points")?);
     let down = py.detach(|| core_voxel_down(&cloud, voxel)).map_err(|e| to_py(e, Context::Data))?;
@@ -115,7 +121,9 @@ fn fpfh<'py>(
 }
 
 fn features_arg(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<Fpfh>> {
-    let m = float_matrix(obj, name, "an (N, D) array of floats with 1 <= D <= 33", |c| (1..=FEATURE_DIM).contains(&c))?;
+    let m = float_matrix(obj, name, "an (N, D) array of floats with 1 <= D <= 33", |c| {
+        (1..=FEATURE_DIM).contains(&c)
+    })?;
     if m.rows == 0 {
         return Err(PyValueError::new_err(format!("`{name}` has no rows")));
     }
@@ -155,8 +163,12 @@ fn match_features<'py>(
             core_match(&sp, &sf, &tp, &tf, &options)
         })
         .map_err(|e| to_py(e, Context::Data))?;
-    let flat: Vec<i64> =
-        corr.source_index.iter().zip(&corr.target_index).flat_map(|(&s, &t)| [i64::from(s), i64::from(t)]).collect();
+    let flat: Vec<i64> = corr
+        .source_index
+        .iter()
+        .zip(&corr.target_index)
+        .flat_map(|(&s, &t)| [i64::from(s), i64::from(t)])
+        .collect();
     matrix_out(py, &flat, corr.len(), 2)
 }
 

@@ -13,7 +13,12 @@ fn main() {
         let row: Vec<String> = [0.5, 0.75, 1.0, 1.5, 2.0]
             .iter()
             .map(|k| {
-                let a = dfc_synth::stats::overlap_of_downsampled(&s.points, &ti, &p.target_from_source, k * p.voxel_m);
+                let a = dfc_synth::stats::overlap_of_downsampled(
+                    &s.points,
+                    &ti,
+                    &p.target_from_source,
+                    k * p.voxel_m,
+                );
                 let b = dfc_synth::stats::overlap_of_downsampled(&t.points, &si, &inv, k * p.voxel_m);
                 format!("{k}v: {a:.3}/{b:.3}")
             })

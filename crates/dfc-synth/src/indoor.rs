@@ -150,7 +150,11 @@ fn clutter(b: &mut SceneBuilder, rng: &mut ChaCha8Rng, f: &Frame, hw: f64, hd: f
         let p = f.at([x, y, 0.0]);
         match rng.random_range(0..6u32) {
             0 => {
-                let h = [rng.random_range(0.04..0.15), rng.random_range(0.04..0.12), rng.random_range(0.02..0.12)];
+                let h = [
+                    rng.random_range(0.04..0.15),
+                    rng.random_range(0.04..0.12),
+                    rng.random_range(0.02..0.12),
+                ];
                 b.box_yaw([p[0], p[1], p[2] + h[2]], yaw, h);
             }
             1 => b.vertical_cylinder(p, rng.random_range(0.03..0.05), rng.random_range(0.08..0.12)),
@@ -173,7 +177,11 @@ fn clutter(b: &mut SceneBuilder, rng: &mut ChaCha8Rng, f: &Frame, hw: f64, hd: f
                 for _ in 0..rng.random_range(1..4u32) {
                     let h = rng.random_range(0.01..0.03);
                     let g = Frame { c: [p[0], p[1]], yaw: yaw + rng.random_range(-0.2..0.2), z: p[2] };
-                    g.put_box(b, [0.0, 0.0, z + h], [rng.random_range(0.08..0.15), rng.random_range(0.06..0.11), h]);
+                    g.put_box(
+                        b,
+                        [0.0, 0.0, z + h],
+                        [rng.random_range(0.08..0.15), rng.random_range(0.06..0.11), h],
+                    );
                     z += 2.0 * h;
                 }
             }
@@ -186,11 +194,16 @@ fn furniture(b: &mut SceneBuilder, rng: &mut ChaCha8Rng, k: u32, f: &Frame) {
     match k {
         // Table with legs and clutter.
         0 => {
-            let (hw, hd, h) = (rng.random_range(0.4..0.9), rng.random_range(0.3..0.5), rng.random_range(0.7..0.78));
+            let (hw, hd, h) =
+                (rng.random_range(0.4..0.9), rng.random_range(0.3..0.5), rng.random_range(0.7..0.78));
             f.put_box(b, [0.0, 0.0, h - 0.02], [hw, hd, 0.02]);
             for sx in [-1.0, 1.0] {
                 for sy in [-1.0, 1.0] {
-                    f.put_box(b, [sx * (hw - 0.06), sy * (hd - 0.06), 0.5 * (h - 0.04)], [0.025, 0.025, 0.5 * (h - 0.04)]);
+                    f.put_box(
+                        b,
+                        [sx * (hw - 0.06), sy * (hd - 0.06), 0.5 * (h - 0.04)],
+                        [0.025, 0.025, 0.5 * (h - 0.04)],
+                    );
                 }
             }
             let n = rng.random_range(1..6);
@@ -210,7 +223,8 @@ fn furniture(b: &mut SceneBuilder, rng: &mut ChaCha8Rng, k: u32, f: &Frame) {
         }
         // Shelf with books.
         2 => {
-            let (hw, hd, h) = (rng.random_range(0.4..0.6), rng.random_range(0.15..0.2), rng.random_range(1.4..2.0));
+            let (hw, hd, h) =
+                (rng.random_range(0.4..0.6), rng.random_range(0.15..0.2), rng.random_range(1.4..2.0));
             for sx in [-1.0, 1.0] {
                 f.put_box(b, [sx * (hw - 0.01), 0.0, 0.5 * h], [0.01, hd, 0.5 * h]);
             }
@@ -243,7 +257,12 @@ fn furniture(b: &mut SceneBuilder, rng: &mut ChaCha8Rng, k: u32, f: &Frame) {
             for i in 0..n {
                 let x = if n == 1 { 0.0 } else { (f64::from(i) - 0.5) * hw };
                 let p = f.at([x, hd - 0.3, 0.56]);
-                b.ellipsoid(p, f.yaw, [0.3 * hw.min(0.8) / 0.8 + 0.05, 0.18, 0.07], crate::scene::Material::Solid);
+                b.ellipsoid(
+                    p,
+                    f.yaw,
+                    [0.3 * hw.min(0.8) / 0.8 + 0.05, 0.18, 0.07],
+                    crate::scene::Material::Solid,
+                );
             }
         }
         // Sofa with cushions.
@@ -268,12 +287,17 @@ fn furniture(b: &mut SceneBuilder, rng: &mut ChaCha8Rng, k: u32, f: &Frame) {
         // Cabinet (low with clutter, or tall), with door gaps and handles.
         5 => {
             let (hw, hd) = (rng.random_range(0.25..0.6), rng.random_range(0.2..0.3));
-            let h = if rng.random_bool(0.5) { rng.random_range(0.6..1.1) } else { rng.random_range(1.7..2.1) };
+            let h =
+                if rng.random_bool(0.5) { rng.random_range(0.6..1.1) } else { rng.random_range(1.7..2.1) };
             f.put_box(b, [0.0, 0.0, 0.5 * h], [hw, hd, 0.5 * h]);
             let doors = if hw > 0.4 { 2 } else { 1 };
             for i in 0..doors {
                 let x = if doors == 1 { 0.0 } else { (f64::from(i) - 0.5) * hw };
-                f.put_box(b, [x, -hd - 0.008, 0.5 * h], [hw / f64::from(doors) - 0.01, 0.008, 0.5 * h - 0.03]);
+                f.put_box(
+                    b,
+                    [x, -hd - 0.008, 0.5 * h],
+                    [hw / f64::from(doors) - 0.01, 0.008, 0.5 * h - 0.03],
+                );
                 f.put_box(b, [x + 0.3 * hw / f64::from(doors), -hd - 0.03, 0.5 * h], [0.008, 0.015, 0.06]);
             }
             if h < 1.2 {
@@ -312,7 +336,12 @@ fn furniture(b: &mut SceneBuilder, rng: &mut ChaCha8Rng, k: u32, f: &Frame) {
             let h = rng.random_range(0.25..0.45);
             b.vertical_cylinder(p, r, h);
             let cr = rng.random_range(0.25..0.4);
-            b.ellipsoid([p[0], p[1], p[2] + h + cr * 0.8], f.yaw, [cr, cr * 0.9, cr * 1.2], crate::scene::Material::Solid);
+            b.ellipsoid(
+                [p[0], p[1], p[2] + h + cr * 0.8],
+                f.yaw,
+                [cr, cr * 0.9, cr * 1.2],
+                crate::scene::Material::Solid,
+            );
         }
         // Boxes and bins on the floor.
         _ => {
@@ -321,11 +350,19 @@ fn furniture(b: &mut SceneBuilder, rng: &mut ChaCha8Rng, k: u32, f: &Frame) {
                 let x = rng.random_range(-0.2..0.2);
                 let y = rng.random_range(-0.2..0.2);
                 if rng.random_bool(0.5) {
-                    let h = [rng.random_range(0.1..0.25), rng.random_range(0.1..0.2), rng.random_range(0.1..0.25)];
+                    let h = [
+                        rng.random_range(0.1..0.25),
+                        rng.random_range(0.1..0.2),
+                        rng.random_range(0.1..0.25),
+                    ];
                     let g = Frame { yaw: f.yaw + rng.random_range(-0.5..0.5), ..*f };
                     g.put_box(b, [x, y, h[2]], h);
                 } else {
-                    b.vertical_cylinder(f.at([x, y, 0.0]), rng.random_range(0.1..0.17), rng.random_range(0.25..0.45));
+                    b.vertical_cylinder(
+                        f.at([x, y, 0.0]),
+                        rng.random_range(0.1..0.17),
+                        rng.random_range(0.25..0.45),
+                    );
                 }
             }
         }
@@ -426,19 +463,54 @@ fn build_world(rng: &mut ChaCha8Rng) -> World {
                     let side = rng.random_range(0..4u32);
                     let gap = 0.01;
                     match side {
-                        0 => ([rng.random_range(room[0] + hw..(room[2] - hw).max(room[0] + hw + 1e-3)), room[1] + hd + gap], std::f64::consts::PI),
-                        1 => ([rng.random_range(room[0] + hw..(room[2] - hw).max(room[0] + hw + 1e-3)), room[3] - hd - gap], 0.0),
-                        2 => ([room[0] + hd + gap, rng.random_range(room[1] + hw..(room[3] - hw).max(room[1] + hw + 1e-3))], std::f64::consts::FRAC_PI_2),
-                        _ => ([room[2] - hd - gap, rng.random_range(room[1] + hw..(room[3] - hw).max(room[1] + hw + 1e-3))], -std::f64::consts::FRAC_PI_2),
+                        0 => (
+                            [
+                                rng.random_range(room[0] + hw..(room[2] - hw).max(room[0] + hw + 1e-3)),
+                                room[1] + hd + gap,
+                            ],
+                            std::f64::consts::PI,
+                        ),
+                        1 => (
+                            [
+                                rng.random_range(room[0] + hw..(room[2] - hw).max(room[0] + hw + 1e-3)),
+                                room[3] - hd - gap,
+                            ],
+                            0.0,
+                        ),
+                        2 => (
+                            [
+                                room[0] + hd + gap,
+                                rng.random_range(room[1] + hw..(room[3] - hw).max(room[1] + hw + 1e-3)),
+                            ],
+                            std::f64::consts::FRAC_PI_2,
+                        ),
+                        _ => (
+                            [
+                                room[2] - hd - gap,
+                                rng.random_range(room[1] + hw..(room[3] - hw).max(room[1] + hw + 1e-3)),
+                            ],
+                            -std::f64::consts::FRAC_PI_2,
+                        ),
                     }
                 } else {
-                    let yaw = f64::from(rng.random_range(0..4u32)) * std::f64::consts::FRAC_PI_2 + rng.random_range(-0.35..0.35);
-                    ([rng.random_range(room[0] + 0.3..room[2] - 0.3), rng.random_range(room[1] + 0.3..room[3] - 0.3)], yaw)
+                    let yaw = f64::from(rng.random_range(0..4u32)) * std::f64::consts::FRAC_PI_2
+                        + rng.random_range(-0.35..0.35);
+                    (
+                        [
+                            rng.random_range(room[0] + 0.3..room[2] - 0.3),
+                            rng.random_range(room[1] + 0.3..room[3] - 0.3),
+                        ],
+                        yaw,
+                    )
                 };
                 let (s, co) = (yaw.sin().abs(), yaw.cos().abs());
                 let (ex2, ey2) = (co * hw + s * hd, s * hw + co * hd);
                 let fp = [c[0] - ex2, c[1] - ey2, c[0] + ex2, c[1] + ey2];
-                if fp[0] < room[0] - 1e-9 || fp[1] < room[1] - 1e-9 || fp[2] > room[2] + 1e-9 || fp[3] > room[3] + 1e-9 {
+                if fp[0] < room[0] - 1e-9
+                    || fp[1] < room[1] - 1e-9
+                    || fp[2] > room[2] + 1e-9
+                    || fp[3] > room[3] + 1e-9
+                {
                     continue;
                 }
                 if used.iter().any(|u| overlaps(u, &fp)) {
@@ -469,10 +541,20 @@ struct Trajectory {
 impl Trajectory {
     fn new(rng: &mut ChaCha8Rng, room: &Rect) -> Self {
         let margin = 0.9;
-        let amp = [(0.5 * (room[2] - room[0]) - margin).max(0.05), (0.5 * (room[3] - room[1]) - margin).max(0.05)];
+        let amp =
+            [(0.5 * (room[2] - room[0]) - margin).max(0.05), (0.5 * (room[3] - room[1]) - margin).max(0.05)];
         let mut w = [0.0; 8];
         let mut phase = [0.0; 8];
-        let ranges = [(0.15, 0.35), (0.4, 0.8), (0.15, 0.35), (0.4, 0.8), (0.3, 0.7), (0.3, 0.7), (0.3, 0.6), (0.5, 0.9)];
+        let ranges = [
+            (0.15, 0.35),
+            (0.4, 0.8),
+            (0.15, 0.35),
+            (0.4, 0.8),
+            (0.3, 0.7),
+            (0.3, 0.7),
+            (0.3, 0.6),
+            (0.5, 0.9),
+        ];
         for i in 0..8 {
             w[i] = rng.random_range(ranges[i].0..ranges[i].1);
             phase[i] = rng.random_range(0.0..std::f64::consts::TAU);
@@ -619,10 +701,22 @@ impl FrameCache<'_> {
     /// the fusion voxel.
     fn fragment(&mut self, start: usize, step: usize) -> Result<Vec<Point>> {
         let ids: Vec<usize> = (start..start + self.p.frames_per_fragment).step_by(step).collect();
-        let need: Vec<usize> = ids.iter().copied().filter(|&i| self.frames.get(i).is_none_or(Option::is_none)).collect();
+        let need: Vec<usize> =
+            ids.iter().copied().filter(|&i| self.frames.get(i).is_none_or(Option::is_none)).collect();
         let rendered: Vec<(usize, Vec<Point>)> = need
             .par_iter()
-            .map(|&i| (i, render_frame(&self.world.scene, self.p, &self.pose(i), self.noise, pair_seed(self.seed, i as u64))))
+            .map(|&i| {
+                (
+                    i,
+                    render_frame(
+                        &self.world.scene,
+                        self.p,
+                        &self.pose(i),
+                        self.noise,
+                        pair_seed(self.seed, i as u64),
+                    ),
+                )
+            })
             .collect();
         for (i, pts) in rendered {
             if self.frames.len() <= i {
@@ -689,7 +783,13 @@ fn smooth(fused: &[Point], raw: &[Point], radius_m: f64) -> Result<Vec<Point>> {
 }
 
 /// Generates one raw indoor pair (both fragments in their first cameras' frames).
-pub(crate) fn generate(p: &IndoorParams, noise: bool, seed: u64, range: (f64, f64), motion: &Transform) -> Result<RawPair> {
+pub(crate) fn generate(
+    p: &IndoorParams,
+    noise: bool,
+    seed: u64,
+    range: (f64, f64),
+    motion: &Transform,
+) -> Result<RawPair> {
     const VOXEL_M: f64 = 0.05;
     const COARSE_STEP: usize = 5;
     let (lo, hi) = range;
@@ -698,8 +798,14 @@ pub(crate) fn generate(p: &IndoorParams, noise: bool, seed: u64, range: (f64, f6
         let world = build_world(&mut rng);
         let traj = Trajectory::new(&mut rng, &world.room);
         let desired = rng.random_range(lo..=hi);
-        let mut cache =
-            FrameCache { world: &world, traj: &traj, p, noise, seed: pair_seed(seed, 2000 + attempt), frames: Vec::new() };
+        let mut cache = FrameCache {
+            world: &world,
+            traj: &traj,
+            p,
+            noise,
+            seed: pair_seed(seed, 2000 + attempt),
+            frames: Vec::new(),
+        };
         let target_world = cache.fragment(0, 1)?;
         let tdown = voxel_down(&PointCloud::new(target_world.clone()), VOXEL_M)?;
         if tdown.len() < p.min_points {
@@ -713,7 +819,12 @@ pub(crate) fn generate(p: &IndoorParams, noise: bool, seed: u64, range: (f64, f6
         for s in (step..=p.max_offset_frames).step_by(step) {
             let pts = cache.fragment(s, coarse)?;
             let down = voxel_down(&PointCloud::new(pts), VOXEL_M)?;
-            let ov = overlap_of_downsampled(&down.points, &tindex, &Transform::IDENTITY, OVERLAP_RADIUS_VOXELS * VOXEL_M);
+            let ov = overlap_of_downsampled(
+                &down.points,
+                &tindex,
+                &Transform::IDENTITY,
+                OVERLAP_RADIUS_VOXELS * VOXEL_M,
+            );
             candidates.push((s, ov));
             below = if ov < lo { below + 1 } else { 0 };
             if below >= 3 {
@@ -734,7 +845,13 @@ pub(crate) fn generate(p: &IndoorParams, noise: bool, seed: u64, range: (f64, f6
             }
             let source_from_world = world_from_source.inverse();
             let source: Vec<Point> = source_world.iter().map(|q| source_from_world.apply(*q)).collect();
-            let pair = RawPair::finish(&source, target.clone(), &(target_from_world * world_from_source), motion, VOXEL_M)?;
+            let pair = RawPair::finish(
+                &source,
+                target.clone(),
+                &(target_from_world * world_from_source),
+                motion,
+                VOXEL_M,
+            )?;
             if pair.overlap >= lo && pair.overlap <= hi {
                 return Ok(pair);
             }
@@ -781,7 +898,8 @@ mod tests {
             let t = step.translation;
             assert!((t[0] * t[0] + t[1] * t[1] + t[2] * t[2]).sqrt() < 0.05);
             let r = a.rotation;
-            let det = r[0][0] * (r[1][1] * r[2][2] - r[1][2] * r[2][1]) - r[0][1] * (r[1][0] * r[2][2] - r[1][2] * r[2][0])
+            let det = r[0][0] * (r[1][1] * r[2][2] - r[1][2] * r[2][1])
+                - r[0][1] * (r[1][0] * r[2][2] - r[1][2] * r[2][0])
                 + r[0][2] * (r[1][0] * r[2][1] - r[1][1] * r[2][0]);
             assert!((det - 1.0).abs() < 1e-9);
             assert!(a.translation[2] > 1.2 && a.translation[2] < 1.8);

@@ -95,7 +95,9 @@ impl FromStr for Kind {
             "indoor" => Ok(Kind::Indoor),
             "outdoor" => Ok(Kind::Outdoor),
             "object" => Ok(Kind::Object),
-            other => Err(Error::Config(format!("unknown synth kind `{other}` (expected indoor, outdoor or object)"))),
+            other => Err(Error::Config(format!(
+                "unknown synth kind `{other}` (expected indoor, outdoor or object)"
+            ))),
         }
     }
 }
@@ -148,7 +150,12 @@ impl SynthOptions {
     /// [`Error::Config`] for an empty or out-of-[0, 1] overlap range or a bad parameter.
     pub fn validate(&self) -> Result<()> {
         let (lo, hi) = self.overlap_range();
-        if !(lo.is_finite() && hi.is_finite() && (0.0..=1.0).contains(&lo) && (0.0..=1.0).contains(&hi) && lo < hi) {
+        if !(lo.is_finite()
+            && hi.is_finite()
+            && (0.0..=1.0).contains(&lo)
+            && (0.0..=1.0).contains(&hi)
+            && lo < hi)
+        {
             return Err(Error::Config(format!(
                 "the overlap range must satisfy 0 <= lo < hi <= 1, got {lo}-{hi}"
             )));
@@ -164,11 +171,20 @@ impl SynthOptions {
 /// # Errors
 /// [`Error::Config`] if it is not two numbers with `0 <= LO < HI <= 1`.
 pub fn parse_overlap(text: &str) -> Result<(f64, f64)> {
-    let bad = || Error::Config(format!("--overlap must be LO-HI with 0 <= LO < HI <= 1 (for example 0.1-0.3), got `{text}`"));
+    let bad = || {
+        Error::Config(format!(
+            "--overlap must be LO-HI with 0 <= LO < HI <= 1 (for example 0.1-0.3), got `{text}`"
+        ))
+    };
     let (a, b) = text.split_once('-').ok_or_else(bad)?;
     let lo: f64 = a.trim().parse().map_err(|_| bad())?;
     let hi: f64 = b.trim().parse().map_err(|_| bad())?;
-    if !(lo.is_finite() && hi.is_finite() && (0.0..=1.0).contains(&lo) && (0.0..=1.0).contains(&hi) && lo < hi) {
+    if !(lo.is_finite()
+        && hi.is_finite()
+        && (0.0..=1.0).contains(&lo)
+        && (0.0..=1.0).contains(&hi)
+        && lo < hi)
+    {
         return Err(bad());
     }
     Ok((lo, hi))
@@ -290,8 +306,20 @@ pub fn generate_pair(options: &SynthOptions, index: u64) -> Result<SynthPair> {
             let label = if raw.overlap >= 0.3 { "3dmatch" } else { "3dlomatch" };
             (raw, 15.0, 0.3, 0.05, label)
         }
-        Kind::Outdoor => (outdoor::generate(&options.outdoor, options.noise, seed, range, &motion)?, 5.0, 0.6, 0.3, "kitti"),
-        Kind::Object => (object::generate(&options.object, options.noise, seed, range, &motion)?, 5.0, 0.005 * s, 0.002 * s, "object"),
+        Kind::Outdoor => (
+            outdoor::generate(&options.outdoor, options.noise, seed, range, &motion)?,
+            5.0,
+            0.6,
+            0.3,
+            "kitti",
+        ),
+        Kind::Object => (
+            object::generate(&options.object, options.noise, seed, range, &motion)?,
+            5.0,
+            0.005 * s,
+            0.002 * s,
+            "object",
+        ),
     };
     let RawPair { source, target, target_from_source, overlap } = raw;
     let (source, target) = (PointCloud::new(source), PointCloud::new(target));
@@ -315,7 +343,12 @@ pub fn generate_pair(options: &SynthOptions, index: u64) -> Result<SynthPair> {
 ///
 /// # Errors
 /// As [`generate_pair`]; [`Error::Io`] if a file cannot be written.
-pub fn write_dataset(options: &SynthOptions, count: usize, out: &Path, on_pair: &(dyn Fn(&SynthPair) + Sync)) -> Result<Vec<PairSpec>> {
+pub fn write_dataset(
+    options: &SynthOptions,
+    count: usize,
+    out: &Path,
+    on_pair: &(dyn Fn(&SynthPair) + Sync),
+) -> Result<Vec<PairSpec>> {
     options.validate()?;
     if count == 0 {
         return Err(Error::Config("the number of pairs must be at least 1".into()));
@@ -366,7 +399,8 @@ mod tests {
         for _ in 0..20 {
             let t = random_motion(&mut rng, 1.0);
             let r = t.rotation;
-            let det = r[0][0] * (r[1][1] * r[2][2] - r[1][2] * r[2][1]) - r[0][1] * (r[1][0] * r[2][2] - r[1][2] * r[2][0])
+            let det = r[0][0] * (r[1][1] * r[2][2] - r[1][2] * r[2][1])
+                - r[0][1] * (r[1][0] * r[2][2] - r[1][2] * r[2][0])
                 + r[0][2] * (r[1][0] * r[2][1] - r[1][1] * r[2][0]);
             assert!((det - 1.0).abs() < 1e-12);
             let id = t * t.inverse();

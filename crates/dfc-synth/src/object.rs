@@ -61,7 +61,11 @@ fn build_object(rng: &mut ChaCha8Rng, size_m: f64) -> Scene {
     let mut prims: Vec<Primitive> = Vec::new();
     let body = [rng.random_range(0.3..0.5), rng.random_range(0.25..0.4), rng.random_range(0.25..0.45)];
     let solid = |shape| Primitive { shape, material: Material::Solid };
-    prims.push(solid(Shape::Ellipsoid { center: [0.0; 3], rotation: random_motion(rng, 0.0).rotation, radii_m: body }));
+    prims.push(solid(Shape::Ellipsoid {
+        center: [0.0; 3],
+        rotation: random_motion(rng, 0.0).rotation,
+        radii_m: body,
+    }));
     let on_body = |rng: &mut ChaCha8Rng, k: f64| {
         let d = normalize([crate::gauss(rng), crate::gauss(rng), crate::gauss(rng)]);
         [d[0] * body[0] * k, d[1] * body[1] * k, d[2] * body[2] * k]
@@ -73,21 +77,38 @@ fn build_object(rng: &mut ChaCha8Rng, size_m: f64) -> Scene {
             0 => Shape::Ellipsoid {
                 center: c,
                 rotation,
-                radii_m: [rng.random_range(0.08..0.3), rng.random_range(0.05..0.15), rng.random_range(0.05..0.15)],
+                radii_m: [
+                    rng.random_range(0.08..0.3),
+                    rng.random_range(0.05..0.15),
+                    rng.random_range(0.05..0.15),
+                ],
             },
             1 => Shape::Box {
                 center: c,
                 rotation,
-                half_m: [rng.random_range(0.05..0.2), rng.random_range(0.04..0.15), rng.random_range(0.04..0.12)],
+                half_m: [
+                    rng.random_range(0.05..0.2),
+                    rng.random_range(0.04..0.15),
+                    rng.random_range(0.04..0.12),
+                ],
             },
-            _ => Shape::Cylinder { center: c, rotation, radius_m: rng.random_range(0.03..0.1), half_length_m: rng.random_range(0.05..0.25) },
+            _ => Shape::Cylinder {
+                center: c,
+                rotation,
+                radius_m: rng.random_range(0.03..0.1),
+                half_length_m: rng.random_range(0.05..0.25),
+            },
         };
         prims.push(solid(shape));
     }
     for _ in 0..rng.random_range(15..40) {
         let c = on_body(rng, 1.0);
         let r = rng.random_range(0.02..0.06);
-        prims.push(solid(Shape::Ellipsoid { center: c, rotation: random_motion(rng, 0.0).rotation, radii_m: [r, r * 0.8, r * 0.6] }));
+        prims.push(solid(Shape::Ellipsoid {
+            center: c,
+            rotation: random_motion(rng, 0.0).rotation,
+            radii_m: [r, r * 0.8, r * 0.6],
+        }));
     }
     // Scale so that the largest side of the bounding box (of the primitives' boxes) is `size_m`.
     let mut lo = [f64::INFINITY; 3];
@@ -176,7 +197,13 @@ fn scan(scene: &Scene, p: &ObjectParams, pose: &Transform, noise: bool, seed: u6
 }
 
 /// Generates one raw object pair (both scans in their scanner frames).
-pub(crate) fn generate(p: &ObjectParams, noise: bool, seed: u64, range: (f64, f64), motion: &Transform) -> Result<RawPair> {
+pub(crate) fn generate(
+    p: &ObjectParams,
+    noise: bool,
+    seed: u64,
+    range: (f64, f64),
+    motion: &Transform,
+) -> Result<RawPair> {
     let (lo, hi) = range;
     let voxel = 0.002 * p.size_m / 0.15;
     let mut scene = None;
@@ -187,8 +214,10 @@ pub(crate) fn generate(p: &ObjectParams, noise: bool, seed: u64, range: (f64, f6
         }
         let Some(sc) = scene.as_ref() else { continue };
         let az = rng.random_range(0.0..std::f64::consts::TAU);
-        let step = rng.random_range(p.view_step_deg[0]..=p.view_step_deg[1]).to_radians() * if rng.random_bool(0.5) { 1.0 } else { -1.0 };
-        let (e0, e1) = (rng.random_range(-10.0f64..30.0).to_radians(), rng.random_range(-10.0f64..30.0).to_radians());
+        let step = rng.random_range(p.view_step_deg[0]..=p.view_step_deg[1]).to_radians()
+            * if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+        let (e0, e1) =
+            (rng.random_range(-10.0f64..30.0).to_radians(), rng.random_range(-10.0f64..30.0).to_radians());
         let world_from_target = view_pose(az, e0, 4.0 * p.size_m);
         let world_from_source = view_pose(az + step, e1, 4.0 * p.size_m);
         let target = scan(sc, p, &world_from_target, noise, pair_seed(seed, 6000 + 2 * attempt));
@@ -196,7 +225,13 @@ pub(crate) fn generate(p: &ObjectParams, noise: bool, seed: u64, range: (f64, f6
         if source.len() < 100 || target.len() < 100 {
             continue;
         }
-        let pair = RawPair::finish(&source, target, &(world_from_target.inverse() * world_from_source), motion, voxel)?;
+        let pair = RawPair::finish(
+            &source,
+            target,
+            &(world_from_target.inverse() * world_from_source),
+            motion,
+            voxel,
+        )?;
         if pair.overlap >= lo && pair.overlap <= hi {
             return Ok(pair);
         }

@@ -135,7 +135,11 @@ fn build_street(rng: &mut ChaCha8Rng) -> Street {
                 let yl = side * (road_half_m + walk_m + 0.3);
                 if rng.random_bool(0.5) {
                     let fh = rng.random_range(0.8..1.6);
-                    b.box_yaw([x + 0.5 * gap, yl, street.height(x) + 0.5 * fh], 0.0, [0.5 * gap, 0.03, 0.5 * fh + 0.3]);
+                    b.box_yaw(
+                        [x + 0.5 * gap, yl, street.height(x) + 0.5 * fh],
+                        0.0,
+                        [0.5 * gap, 0.03, 0.5 * fh + 0.3],
+                    );
                 }
                 for _ in 0..rng.random_range(0..4) {
                     let tx = x + rng.random_range(0.0..gap);
@@ -154,7 +158,8 @@ fn build_street(rng: &mut ChaCha8Rng) -> Street {
             let h = top - zb;
             let floor_h = rng.random_range(2.8..3.5);
             let col = rng.random_range(1.5..3.2);
-            let (ww, wh) = (rng.random_range(0.6..0.9) * col, rng.random_range(1.0..1.8f64).min(floor_h - 0.6));
+            let (ww, wh) =
+                (rng.random_range(0.6..0.9) * col, rng.random_range(1.0..1.8f64).min(floor_h - 0.6));
             let mut holes = Vec::new();
             let mut zf = 0.5 + floor_h + rng.random_range(0.8..1.0);
             while zf + wh < h - 0.5 {
@@ -189,7 +194,12 @@ fn build_street(rng: &mut ChaCha8Rng) -> Street {
             if rng.random_bool(0.4) {
                 let bx = x + rng.random_range(0.1..0.9) * len;
                 let r = rng.random_range(0.5..1.2);
-                b.ellipsoid([bx, yf - side * (r + 0.2), street.height(bx) + kerb_m + 0.5 * r], 0.0, [r * 1.5, r, r * 0.8], Material::Foliage);
+                b.ellipsoid(
+                    [bx, yf - side * (r + 0.2), street.height(bx) + kerb_m + 0.5 * r],
+                    0.0,
+                    [r * 1.5, r, r * 0.8],
+                    Material::Foliage,
+                );
             }
             x += len + if rng.random_bool(0.3) { rng.random_range(2.0..8.0) } else { 0.0 };
         }
@@ -199,7 +209,8 @@ fn build_street(rng: &mut ChaCha8Rng) -> Street {
             if rng.random_bool(0.65) {
                 let y = side * (road_half_m - 1.1);
                 let g = street.height(x);
-                let yaw = if rng.random_bool(0.8) { 0.0 } else { std::f64::consts::PI } + rng.random_range(-0.05..0.05);
+                let yaw = if rng.random_bool(0.8) { 0.0 } else { std::f64::consts::PI }
+                    + rng.random_range(-0.05..0.05);
                 let (l, w) = (rng.random_range(1.9..2.4), rng.random_range(0.85..0.95));
                 let rz = rot_z(yaw);
                 let at = |lx: f64, ly: f64, lz: f64| add([x, y, g], mat_vec(&rz, [lx, ly, lz]));
@@ -230,7 +241,12 @@ fn build_street(rng: &mut ChaCha8Rng) -> Street {
                 let th = rng.random_range(2.0..3.5);
                 b.vertical_cylinder([x, y, g], rng.random_range(0.12..0.22), th + 0.5);
                 let r = rng.random_range(1.5..3.0);
-                b.ellipsoid([x, y, g + th + 0.8 * r], rng.random_range(0.0..3.0), [r, r * rng.random_range(0.8..1.0), r * rng.random_range(0.8..1.3)], Material::Foliage);
+                b.ellipsoid(
+                    [x, y, g + th + 0.8 * r],
+                    rng.random_range(0.0..3.0),
+                    [r, r * rng.random_range(0.8..1.0), r * rng.random_range(0.8..1.3)],
+                    Material::Foliage,
+                );
             }
             x += rng.random_range(8.0..25.0);
         }
@@ -250,7 +266,10 @@ fn sensor_pose(street: &Street, p: &OutdoorParams, x: f64, lane_y: f64, yaw: f64
     let pitch = street.slope(x).atan();
     let (s, c) = (-pitch).sin_cos();
     let ry = [[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]];
-    Transform { rotation: mat_mul(&rot_z(yaw), &ry), translation: [x, lane_y, street.height(x) + p.sensor_height_m] }
+    Transform {
+        rotation: mat_mul(&rot_z(yaw), &ry),
+        translation: [x, lane_y, street.height(x) + p.sensor_height_m],
+    }
 }
 
 /// One sweep, in the sensor frame.
@@ -295,7 +314,13 @@ fn sweep(street: &Street, p: &OutdoorParams, pose: &Transform, noise: bool, seed
 }
 
 /// Generates one raw outdoor pair (both sweeps in their sensor frames).
-pub(crate) fn generate(p: &OutdoorParams, noise: bool, seed: u64, range: (f64, f64), motion: &Transform) -> Result<RawPair> {
+pub(crate) fn generate(
+    p: &OutdoorParams,
+    noise: bool,
+    seed: u64,
+    range: (f64, f64),
+    motion: &Transform,
+) -> Result<RawPair> {
     let (lo, hi) = range;
     let mut street = None;
     for attempt in 0..20u64 {
@@ -308,13 +333,20 @@ pub(crate) fn generate(p: &OutdoorParams, noise: bool, seed: u64, range: (f64, f
         let d = rng.random_range(p.distance_m[0]..=p.distance_m[1]);
         let lane = -0.5 * st.road_half_m + rng.random_range(-0.3..0.3);
         let world_from_target = sensor_pose(st, p, x_t, lane, rng.random_range(-0.03..0.03));
-        let world_from_source = sensor_pose(st, p, x_t + d, lane + rng.random_range(-0.2..0.2), rng.random_range(-0.03..0.03));
+        let world_from_source =
+            sensor_pose(st, p, x_t + d, lane + rng.random_range(-0.2..0.2), rng.random_range(-0.03..0.03));
         let target = sweep(st, p, &world_from_target, noise, pair_seed(seed, 4000 + 2 * attempt));
         let source = sweep(st, p, &world_from_source, noise, pair_seed(seed, 4001 + 2 * attempt));
         if source.len() < 100 || target.len() < 100 {
             continue;
         }
-        let pair = RawPair::finish(&source, target, &(world_from_target.inverse() * world_from_source), motion, 0.3)?;
+        let pair = RawPair::finish(
+            &source,
+            target,
+            &(world_from_target.inverse() * world_from_source),
+            motion,
+            0.3,
+        )?;
         if pair.overlap >= lo && pair.overlap <= hi {
             return Ok(pair);
         }

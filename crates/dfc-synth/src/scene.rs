@@ -400,9 +400,7 @@ fn build(
         nodes[node] = Node { lo, hi, start: start as u32, count: count as u32 };
         return;
     }
-    let axis = (0..3)
-        .max_by(|&a, &b| (chi[a] - clo[a]).total_cmp(&(chi[b] - clo[b])))
-        .unwrap_or(0);
+    let axis = (0..3).max_by(|&a, &b| (chi[a] - clo[a]).total_cmp(&(chi[b] - clo[b]))).unwrap_or(0);
     let key = |i: &u32| {
         let (a, b) = boxes[*i as usize];
         a[axis] + b[axis]
@@ -443,7 +441,10 @@ impl SceneBuilder {
     /// A box with an arbitrary world-from-local rotation.
     pub fn box_rot(&mut self, center: V3, rotation: [[f64; 3]; 3], half_m: V3) {
         if half_m.iter().all(|&h| h > 0.0) {
-            self.prims.push(Primitive { shape: Shape::Box { center, rotation, half_m }, material: Material::Solid });
+            self.prims.push(Primitive {
+                shape: Shape::Box { center, rotation, half_m },
+                material: Material::Solid,
+            });
         }
     }
 
@@ -489,7 +490,14 @@ mod tests {
             b.vertical_cylinder([x, 2.0, 0.0], 0.1, 1.0 + 0.01 * x);
             b.ellipsoid([x, -2.0, 0.5], x, [0.3, 0.2, 0.1], Material::Solid);
         }
-        b.quad([-10.0, -10.0, -1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], 20.0, 20.0, vec![[1.0, 1.0, 3.0, 3.0]]);
+        b.quad(
+            [-10.0, -10.0, -1.0],
+            [1.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+            20.0,
+            20.0,
+            vec![[1.0, 1.0, 3.0, 3.0]],
+        );
         let prims = b.prims.clone();
         let scene = b.build();
         for k in 0..500 {

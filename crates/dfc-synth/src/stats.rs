@@ -40,7 +40,12 @@ pub struct PairStats {
 /// Fraction of `source` points (already voxelised) within `radius_m` of a point of the indexed
 /// target once moved by `target_from_source`.
 #[must_use]
-pub fn overlap_of_downsampled(source: &[Point], target: &PointIndex, target_from_source: &Transform, radius_m: f64) -> f64 {
+pub fn overlap_of_downsampled(
+    source: &[Point],
+    target: &PointIndex,
+    target_from_source: &Transform,
+    radius_m: f64,
+) -> f64 {
     if source.is_empty() {
         return 0.0;
     }
@@ -48,7 +53,9 @@ pub fn overlap_of_downsampled(source: &[Point], target: &PointIndex, target_from
     let m = target_from_source.to_f32();
     let hits = source
         .iter()
-        .filter(|p| target.nearest(&dfc_core::geometry::transform::apply_f32(&m, **p)).is_some_and(|(_, d2)| d2 <= r2))
+        .filter(|p| {
+            target.nearest(&dfc_core::geometry::transform::apply_f32(&m, **p)).is_some_and(|(_, d2)| d2 <= r2)
+        })
         .count();
     hits as f64 / source.len() as f64
 }
@@ -58,7 +65,12 @@ pub fn overlap_of_downsampled(source: &[Point], target: &PointIndex, target_from
 ///
 /// # Errors
 /// Propagates voxel-grid errors (a non-positive voxel).
-pub fn overlap_ratio(source: &[Point], target: &[Point], target_from_source: &Transform, voxel_m: f64) -> Result<f64> {
+pub fn overlap_ratio(
+    source: &[Point],
+    target: &[Point],
+    target_from_source: &Transform,
+    voxel_m: f64,
+) -> Result<f64> {
     let s = voxel_down(&PointCloud::new(source.to_vec()), voxel_m)?;
     let t = voxel_down(&PointCloud::new(target.to_vec()), voxel_m)?;
     let index = PointIndex::new(&t.points)?;
@@ -83,7 +95,13 @@ fn density(points: &[Point], index: &PointIndex, voxel_m: f64) -> Vec<f64> {
 ///
 /// # Errors
 /// Propagates voxel, index and matching errors.
-pub fn pair_stats(source: &PointCloud, target: &PointCloud, target_from_source: &Transform, voxel_m: f64, inlier_m: f64) -> Result<PairStats> {
+pub fn pair_stats(
+    source: &PointCloud,
+    target: &PointCloud,
+    target_from_source: &Transform,
+    voxel_m: f64,
+    inlier_m: f64,
+) -> Result<PairStats> {
     let s = voxel_down(source, voxel_m)?;
     let t = voxel_down(target, voxel_m)?;
     let si = PointIndex::new(&s.points)?;
@@ -97,14 +115,23 @@ pub fn pair_stats(source: &PointCloud, target: &PointCloud, target_from_source: 
     let tn = estimate_normals(&t.points, &ti, 2.0 * voxel_m, 30, NormalOrientation::TowardsCentroid);
     let sf = compute_fpfh(&s.points, &sn, &si, 5.0 * voxel_m, 100);
     let tf = compute_fpfh(&t.points, &tn, &ti, 5.0 * voxel_m, 100);
-    let c = match_features(&s.points, &sf, &t.points, &tf, &MatchOptions { mutual: false, max_correspondences: 5000, seed: 0 })?;
+    let c = match_features(
+        &s.points,
+        &sf,
+        &t.points,
+        &tf,
+        &MatchOptions { mutual: false, max_correspondences: 5000, seed: 0 },
+    )?;
     let m = target_from_source.to_f32();
     let thr2 = (inlier_m * inlier_m) as f32;
     let inliers = c
         .source
         .iter()
         .zip(&c.target)
-        .filter(|(a, b)| dfc_core::geometry::transform::dist2(dfc_core::geometry::transform::apply_f32(&m, **a), **b) <= thr2)
+        .filter(|(a, b)| {
+            dfc_core::geometry::transform::dist2(dfc_core::geometry::transform::apply_f32(&m, **a), **b)
+                <= thr2
+        })
         .count();
     Ok(PairStats {
         source_points: s.len(),

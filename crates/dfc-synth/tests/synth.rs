@@ -54,12 +54,18 @@ fn noiseless_indoor_pair_has_exact_ground_truth() {
     // Shared surfaces coincide under the ground truth (to the fusion voxel's planarity), and
     // a 1 cm error in the transform is plainly visible.
     let exact = median_plane_distance(&pair.source, &pair.target, &gt);
-    let off = Transform { translation: [gt.translation[0] + 0.01, gt.translation[1] - 0.01, gt.translation[2] + 0.01], ..gt };
+    let off = Transform {
+        translation: [gt.translation[0] + 0.01, gt.translation[1] - 0.01, gt.translation[2] + 0.01],
+        ..gt
+    };
     let wrong = median_plane_distance(&pair.source, &pair.target, &off);
     assert!(exact < 5e-4, "median point-to-plane distance {exact} m under the ground truth");
     assert!(wrong > 2.0 * exact + 2e-3, "a perturbed transform gives {wrong} m against {exact} m");
     // And the pipeline registers it to the stated transform.
-    let result = Registrar::new(Config::preset("indoor").unwrap()).unwrap().register(&pair.source, &pair.target).unwrap();
+    let result = Registrar::new(Config::preset("indoor").unwrap())
+        .unwrap()
+        .register(&pair.source, &pair.target)
+        .unwrap();
     let err = pose_error(&result.target_from_source, &gt);
     assert!(err.rotation_deg < 1.0 && err.translation_m < 0.03, "{err:?}");
 }
@@ -80,12 +86,15 @@ fn noiseless_object_pair_registers_to_the_ground_truth() {
 
 #[test]
 fn overlap_lands_in_the_asked_range() {
-    for (kind, range, voxel) in [(Kind::Indoor, (0.1, 0.3), 0.05), (Kind::Indoor, (0.3, 1.0), 0.05), (Kind::Outdoor, (0.3, 1.0), 0.3)] {
+    for (kind, range, voxel) in
+        [(Kind::Indoor, (0.1, 0.3), 0.05), (Kind::Indoor, (0.3, 1.0), 0.05), (Kind::Outdoor, (0.3, 1.0), 0.3)]
+    {
         let mut o = small(kind, 21);
         o.overlap = Some(range);
         for i in 0..2 {
             let pair = generate_pair(&o, i).unwrap();
-            let ov = overlap_ratio(&pair.source.points, &pair.target.points, &pair.target_from_source, voxel).unwrap();
+            let ov = overlap_ratio(&pair.source.points, &pair.target.points, &pair.target_from_source, voxel)
+                .unwrap();
             assert_eq!(ov, pair.overlap);
             assert!(ov >= range.0 && ov <= range.1, "{kind:?} pair {i}: overlap {ov} outside {range:?}");
             if kind == Kind::Indoor {
@@ -98,7 +107,8 @@ fn overlap_lands_in_the_asked_range() {
 fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
     let mut out = Vec::new();
     for sub in [dir.to_path_buf(), dir.join("clouds")] {
-        let mut names: Vec<_> = std::fs::read_dir(&sub).unwrap().map(|e| e.unwrap().path()).filter(|p| p.is_file()).collect();
+        let mut names: Vec<_> =
+            std::fs::read_dir(&sub).unwrap().map(|e| e.unwrap().path()).filter(|p| p.is_file()).collect();
         names.sort();
         for p in names {
             out.push((p.strip_prefix(dir).unwrap().display().to_string(), std::fs::read(&p).unwrap()));

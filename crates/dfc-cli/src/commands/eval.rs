@@ -57,7 +57,11 @@ pub fn run(cli: &Cli, args: &EvalArgs) -> Result<u8> {
         Vec::new()
     };
     if !missing.is_empty() {
-        eprintln!("dfc: skipping {} gt.log pairs whose fragments are missing (first: {})", missing.len(), missing[0]);
+        eprintln!(
+            "dfc: skipping {} gt.log pairs whose fragments are missing (first: {})",
+            missing.len(),
+            missing[0]
+        );
         pairs.retain(|p| !missing.contains(&p.name));
     }
     if let Some(n) = args.limit {
@@ -66,11 +70,17 @@ pub fn run(cli: &Cli, args: &EvalArgs) -> Result<u8> {
     let total = (pairs.len() * methods.len()) as u64;
     let bar = ProgressBar::with_draw_target(
         Some(total),
-        if std::io::stderr().is_terminal() { ProgressDrawTarget::stderr() } else { ProgressDrawTarget::hidden() },
+        if std::io::stderr().is_terminal() {
+            ProgressDrawTarget::stderr()
+        } else {
+            ProgressDrawTarget::hidden()
+        },
     );
     bar.set_style(
-        ProgressStyle::with_template("{bar:30} {pos}/{len} pairs x methods, {elapsed} elapsed, ~{eta} left {msg}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} pairs x methods, {elapsed} elapsed, ~{eta} left {msg}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let mut outcomes: Vec<Outcome> = Vec::new();
     if !cli.json {
@@ -93,7 +103,9 @@ pub fn run(cli: &Cli, args: &EvalArgs) -> Result<u8> {
                     config.verify.inlier_threshold_m = None;
                 }
             }
-            let r = Registrar::new(config)?.register(&source, &target).with_context(|| format!("pair {}", p.name))?;
+            let r = Registrar::new(config)?
+                .register(&source, &target)
+                .with_context(|| format!("pair {}", p.name))?;
             let e = pose_error(&r.target_from_source, &p.target_from_source);
             let success = e.success(p.re_max_deg, p.te_max_m);
             let time_ms = r.timings.total_ms;
@@ -117,12 +129,24 @@ pub fn run(cli: &Cli, args: &EvalArgs) -> Result<u8> {
                 bar.suspend(|| {
                     println!(
                         "{:<28} {:<10} {:<10} {:>7} {:>9.3} {:>9.4} {:>9.1} {:>14}",
-                        p.name, p.dataset, name, result, e.rotation_deg, e.translation_m, time_ms,
+                        p.name,
+                        p.dataset,
+                        name,
+                        result,
+                        e.rotation_deg,
+                        e.translation_m,
+                        time_ms,
                         format!("{}/{}", r.num_inliers, r.num_correspondences)
                     );
                 });
             }
-            outcomes.push(Outcome { dataset: p.dataset.clone(), method: name.clone(), error: e, success, time_ms });
+            outcomes.push(Outcome {
+                dataset: p.dataset.clone(),
+                method: name.clone(),
+                error: e,
+                success,
+                time_ms,
+            });
             bar.inc(1);
         }
     }
@@ -136,21 +160,33 @@ pub fn run(cli: &Cli, args: &EvalArgs) -> Result<u8> {
     }
     if !cli.json {
         println!();
-        println!("{:<10} {:<10} {:>6} {:>8} {:>13} {:>11} {:>17}", "dataset", "method", "pairs", "recall", "mean RE (deg)", "mean TE (m)", "median time (ms)");
+        println!(
+            "{:<10} {:<10} {:>6} {:>8} {:>13} {:>11} {:>17}",
+            "dataset", "method", "pairs", "recall", "mean RE (deg)", "mean TE (m)", "median time (ms)"
+        );
     }
     for ((dataset, method), os) in &groups {
         let s = summarize(&os.iter().map(|o| (o.error, o.success)).collect::<Vec<_>>());
         let med = median(os.iter().map(|o| o.time_ms).collect());
         if cli.json {
-            println!("{}", json!({"type": "summary", "data": {
-                "dataset": dataset, "method": method, "pairs": s.pairs, "successes": s.successes,
-                "recall": s.recall, "mean_re_deg": s.mean_re_deg, "mean_te_m": s.mean_te_m, "median_time_ms": med,
-            }}));
+            println!(
+                "{}",
+                json!({"type": "summary", "data": {
+                    "dataset": dataset, "method": method, "pairs": s.pairs, "successes": s.successes,
+                    "recall": s.recall, "mean_re_deg": s.mean_re_deg, "mean_te_m": s.mean_te_m, "median_time_ms": med,
+                }})
+            );
         } else {
             let opt = |v: Option<f64>, d: usize| v.map_or_else(|| "-".to_string(), |x| format!("{x:.d$}"));
             println!(
                 "{:<10} {:<10} {:>6} {:>7.1}% {:>13} {:>11} {:>17.1}",
-                dataset, method, s.pairs, 100.0 * s.recall, opt(s.mean_re_deg, 3), opt(s.mean_te_m, 4), med
+                dataset,
+                method,
+                s.pairs,
+                100.0 * s.recall,
+                opt(s.mean_re_deg, 3),
+                opt(s.mean_te_m, 4),
+                med
             );
         }
     }

@@ -42,12 +42,14 @@ pub fn build_config(cli: &Cli, p: &PipelineArgs) -> Result<Config> {
         (Some(path), _) => {
             let text = std::fs::read_to_string(path)
                 .with_context(|| format!("cannot read the config file {}", path.display()))?;
-            let mut c = Config::from_toml(&text).with_context(|| format!("in the config file {}", path.display()))?;
+            let mut c =
+                Config::from_toml(&text).with_context(|| format!("in the config file {}", path.display()))?;
             if let Some(name) = &p.preset {
                 // A preset with a file: the preset's lengths, the file's everything else.
                 let preset = Config::preset(name)?;
                 c.preprocess.voxel_size_m = c.preprocess.voxel_size_m.or(preset.preprocess.voxel_size_m);
-                c.verify.inlier_threshold_m = c.verify.inlier_threshold_m.or(preset.verify.inlier_threshold_m);
+                c.verify.inlier_threshold_m =
+                    c.verify.inlier_threshold_m.or(preset.verify.inlier_threshold_m);
             }
             c
         }

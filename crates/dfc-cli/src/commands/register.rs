@@ -14,14 +14,21 @@ use crate::output::{matrix_text, registration_json};
 
 /// Reads a ground-truth file: 16 numbers (a 4x4 matrix, row-major), any whitespace.
 pub fn read_gt(path: &Path) -> Result<Transform> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read the ground-truth file {}", path.display()))?;
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read the ground-truth file {}", path.display()))?;
     let nums: Vec<f64> = text
         .split_whitespace()
         .map(|s| s.parse::<f64>().ok().filter(|v| v.is_finite()))
         .collect::<Option<_>>()
-        .with_context(|| format!("the ground-truth file holds something that is not a number: {}", path.display()))?;
+        .with_context(|| {
+            format!("the ground-truth file holds something that is not a number: {}", path.display())
+        })?;
     let Ok(m) = <[f64; 16]>::try_from(nums.as_slice()) else {
-        bail!("the ground-truth file holds {} numbers, expected 16 (a 4x4 matrix): {}", nums.len(), path.display());
+        bail!(
+            "the ground-truth file holds {} numbers, expected 16 (a 4x4 matrix): {}",
+            nums.len(),
+            path.display()
+        );
     };
     Ok(Transform::from_row_major(&m))
 }
@@ -35,7 +42,8 @@ pub fn run(cli: &Cli, args: &RegisterArgs) -> Result<u8> {
     let gt = args.gt.as_deref().map(read_gt).transpose()?;
     let registrar = Registrar::new(config)?;
     let t = Instant::now();
-    let (source, target) = rayon::join(|| dfc_core::io::read_cloud(&args.source), || dfc_core::io::read_cloud(&args.target));
+    let (source, target) =
+        rayon::join(|| dfc_core::io::read_cloud(&args.source), || dfc_core::io::read_cloud(&args.target));
     let (source, target) = (source?, target?);
     let load_ms = t.elapsed().as_secs_f64() * 1e3;
     let r = registrar.register(&source, &target).with_context(|| {
@@ -44,13 +52,17 @@ pub fn run(cli: &Cli, args: &RegisterArgs) -> Result<u8> {
     if let Some(out) = &args.output {
         let moved = PointCloud {
             points: source.points.iter().map(|p| r.target_from_source.apply(*p)).collect(),
-            normals: source.normals.as_ref().map(|n| n.iter().map(|v| r.target_from_source.rotate(*v)).collect()),
+            normals: source
+                .normals
+                .as_ref()
+                .map(|n| n.iter().map(|v| r.target_from_source.rotate(*v)).collect()),
         };
         dfc_core::io::write_ply(out, &moved)?;
     }
     if let Some(out) = &args.save_correspondences {
         let c = &r.correspondences;
-        let flat: Vec<f32> = c.source.iter().zip(&c.target).flat_map(|(s, t)| [s[0], s[1], s[2], t[0], t[1], t[2]]).collect();
+        let flat: Vec<f32> =
+            c.source.iter().zip(&c.target).flat_map(|(s, t)| [s[0], s[1], s[2], t[0], t[1], t[2]]).collect();
         std::fs::write(out, dfc_core::io::npy::encode_npy_f32(&flat, 6))
             .with_context(|| format!("cannot write the correspondences to {}", out.display()))?;
     }
@@ -69,7 +81,11 @@ pub fn run(cli: &Cli, args: &RegisterArgs) -> Result<u8> {
     } else {
         println!("target_from_source (p_target = T * p_source, metres):");
         println!("{}", matrix_text(&r.target_from_source));
-        let status = if r.verified { "verified".to_string() } else { format!("NOT verified: {}", r.reason.as_deref().unwrap_or("")) };
+        let status = if r.verified {
+            "verified".to_string()
+        } else {
+            format!("NOT verified: {}", r.reason.as_deref().unwrap_or(""))
+        };
         println!(
             "{status}; method {}, {} / {} inlier correspondences ({:.1} %), fitness {:.3}, voxel {} m{}, tau {} m",
             r.method.name(),
@@ -84,8 +100,16 @@ pub fn run(cli: &Cli, args: &RegisterArgs) -> Result<u8> {
         let tm = &r.timings;
         println!(
             "time {:.0} ms (load {:.0}, downsample {:.0}, normals {:.0}, features {:.0}, matching {:.0}, solver {:.1}, refine {:.0}); {} + {} points after downsampling",
-            tm.total_ms, load_ms, tm.downsample_ms, tm.normals_ms, tm.features_ms, tm.matching_ms, tm.solver_ms, tm.refine_ms,
-            r.num_source_points, r.num_target_points
+            tm.total_ms,
+            load_ms,
+            tm.downsample_ms,
+            tm.normals_ms,
+            tm.features_ms,
+            tm.matching_ms,
+            tm.solver_ms,
+            tm.refine_ms,
+            r.num_source_points,
+            r.num_target_points
         );
         if let Some(e) = err {
             println!("against ground truth: RE {:.3} deg, TE {:.4} m", e.rotation_deg, e.translation_m);

@@ -12,7 +12,13 @@ use crate::output::{matrix_json, matrix_text};
 
 /// Runs the command.
 pub fn run(cli: &Cli, args: &SolveArgs) -> Result<u8> {
-    let pipeline = PipelineArgs { preset: None, voxel_size_m: None, inlier_threshold_m: Some(args.inlier_threshold_m), no_refine: true, seed: args.seed };
+    let pipeline = PipelineArgs {
+        preset: None,
+        voxel_size_m: None,
+        inlier_threshold_m: Some(args.inlier_threshold_m),
+        no_refine: true,
+        seed: args.seed,
+    };
     let mut config = super::build_config(cli, &pipeline)?;
     if let Some(m) = &args.method {
         config.solver.method = super::parse_method(m)?;
@@ -52,8 +58,15 @@ pub fn run(cli: &Cli, args: &SolveArgs) -> Result<u8> {
     } else {
         println!("target_from_source (p_target = T * p_source, metres):");
         println!("{}", matrix_text(&transform));
-        let status = if outcome.verified { "verified".to_string() } else { format!("NOT verified: {}", outcome.reason.as_deref().unwrap_or("")) };
-        println!("{status}; {num_inliers} / {n} inliers within {} m; solver {solver_ms:.2} ms", args.inlier_threshold_m);
+        let status = if outcome.verified {
+            "verified".to_string()
+        } else {
+            format!("NOT verified: {}", outcome.reason.as_deref().unwrap_or(""))
+        };
+        println!(
+            "{status}; {num_inliers} / {n} inliers within {} m; solver {solver_ms:.2} ms",
+            args.inlier_threshold_m
+        );
         if let Some(e) = err {
             println!("against ground truth: RE {:.3} deg, TE {:.4} m", e.rotation_deg, e.translation_m);
         }

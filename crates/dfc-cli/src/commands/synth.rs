@@ -53,7 +53,12 @@ pub fn run(cli: &Cli, args: &SynthArgs) -> Result<u8> {
         println!("{msg}");
     } else {
         let counts: Vec<String> = by_dataset.iter().map(|(k, v)| format!("{k}: {v}")).collect();
-        println!("wrote {} pairs ({}) to {} in {secs:.1} s", specs.len(), counts.join(", "), out.join("pairs.tsv").display());
+        println!(
+            "wrote {} pairs ({}) to {} in {secs:.1} s",
+            specs.len(),
+            counts.join(", "),
+            out.join("pairs.tsv").display()
+        );
     }
     Ok(0)
 }
@@ -83,7 +88,14 @@ fn stats(cli: &Cli, manifest: &Path) -> Result<u8> {
         } else {
             println!(
                 "{}\t{}\t{}\t{}\t{:.0}\t{:.3}\t{}\t{:.4}",
-                p.name, p.dataset, s.source_points, s.target_points, s.density_per_m2, s.overlap, s.correspondences, s.inlier_ratio
+                p.name,
+                p.dataset,
+                s.source_points,
+                s.target_points,
+                s.density_per_m2,
+                s.overlap,
+                s.correspondences,
+                s.inlier_ratio
             );
         }
         per.entry(p.dataset.clone()).or_default().push([s.density_per_m2, s.overlap, s.inlier_ratio]);
@@ -105,7 +117,16 @@ fn stats(cli: &Cli, manifest: &Path) -> Result<u8> {
         } else {
             println!(
                 "# {dataset} ({} pairs), min / median / max: density {:.0} / {:.0} / {:.0} per m^2, overlap {:.3} / {:.3} / {:.3}, inlier ratio {:.4} / {:.4} / {:.4}",
-                rows.len(), d.0, d.1, d.2, o.0, o.1, o.2, i.0, i.1, i.2
+                rows.len(),
+                d.0,
+                d.1,
+                d.2,
+                o.0,
+                o.1,
+                o.2,
+                i.0,
+                i.1,
+                i.2
             );
         }
     }

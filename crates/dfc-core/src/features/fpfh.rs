@@ -128,7 +128,8 @@ pub fn compute_fpfh(
                 for &(j, _) in &nb[1..] {
                     let j = j as usize;
                     let f = pair_features(p, nrm, v3(points[j]), v3(normals[j])).unwrap_or([0.0; 3]);
-                    h[bin(BINS as f64 * (f[0] + std::f64::consts::PI) / (2.0 * std::f64::consts::PI))] += incr;
+                    h[bin(BINS as f64 * (f[0] + std::f64::consts::PI) / (2.0 * std::f64::consts::PI))] +=
+                        incr;
                     h[BINS + bin(BINS as f64 * (f[1] + 1.0) * 0.5)] += incr;
                     h[2 * BINS + bin(BINS as f64 * (f[2] + 1.0) * 0.5)] += incr;
                 }

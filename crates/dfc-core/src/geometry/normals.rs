@@ -117,7 +117,8 @@ mod tests {
         for v in &n[..400] {
             assert!((v[2] - 1.0).abs() < 1e-5, "{v:?}");
         }
-        let down = estimate_normals(&pts, &index, 0.12, 30, NormalOrientation::TowardsPoint([0.5, 0.5, -1.0]));
+        let down =
+            estimate_normals(&pts, &index, 0.12, 30, NormalOrientation::TowardsPoint([0.5, 0.5, -1.0]));
         assert!((down[0][2] + 1.0).abs() < 1e-5);
         // The isolated point has no neighbours: the Open3D default.
         assert_eq!(n[400], [0.0, 0.0, 1.0]);

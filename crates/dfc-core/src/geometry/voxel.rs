@@ -55,7 +55,9 @@ fn bounds(points: &[Point]) -> (Point, Point) {
 
 fn check_voxel(voxel_size_m: f64) -> Result<()> {
     if !(voxel_size_m.is_finite() && voxel_size_m > 0.0) {
-        return Err(Error::Config(format!("voxel size must be a positive number of metres, got {voxel_size_m}")));
+        return Err(Error::Config(format!(
+            "voxel size must be a positive number of metres, got {voxel_size_m}"
+        )));
     }
     Ok(())
 }
@@ -143,12 +145,8 @@ mod tests {
 
     #[test]
     fn centroids_and_order() {
-        let cloud = PointCloud::new(vec![
-            [1.05, 0.0, 0.0],
-            [0.01, 0.01, 0.0],
-            [0.03, 0.05, 0.0],
-            [1.03, 0.0, 0.0],
-        ]);
+        let cloud =
+            PointCloud::new(vec![[1.05, 0.0, 0.0], [0.01, 0.01, 0.0], [0.03, 0.05, 0.0], [1.03, 0.0, 0.0]]);
         let d = voxel_down(&cloud, 0.1).unwrap();
         assert_eq!(d.len(), 2);
         assert!((d.points[0][0] - 0.02).abs() < 1e-6 && (d.points[0][1] - 0.03).abs() < 1e-6);
@@ -167,7 +165,8 @@ mod tests {
 
     #[test]
     fn independent_of_input_order() {
-        let mut pts: Vec<Point> = (0..500).map(|i| [(i as f32 * 0.37).sin(), (i as f32 * 0.11).cos(), i as f32 * 0.002]).collect();
+        let mut pts: Vec<Point> =
+            (0..500).map(|i| [(i as f32 * 0.37).sin(), (i as f32 * 0.11).cos(), i as f32 * 0.002]).collect();
         let a = voxel_down(&PointCloud::new(pts.clone()), 0.2).unwrap();
         pts.reverse();
         let b = voxel_down(&PointCloud::new(pts), 0.2).unwrap();

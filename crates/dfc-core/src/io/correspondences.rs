@@ -36,7 +36,10 @@ pub fn read_correspondences(path: &Path) -> Result<Correspondences> {
                 .collect::<std::result::Result<_, _>>()
                 .map_err(|_| Error::format(path, format!("line {}: not a list of numbers", i + 1)))?;
             let [a, b, c, d, e, f] = nums[..] else {
-                return Err(Error::format(path, format!("line {}: {} numbers, expected 6 (source xyz, target xyz)", i + 1, nums.len())));
+                return Err(Error::format(
+                    path,
+                    format!("line {}: {} numbers, expected 6 (source xyz, target xyz)", i + 1, nums.len()),
+                ));
             };
             pairs.push(([a, b, c], [d, e, f]));
         }

@@ -49,12 +49,15 @@ pub struct PairSpec {
 }
 
 /// The header line of `pairs.tsv`.
-pub const PAIRS_HEADER: &str = "name\tdataset\tsource\ttarget\tre_max_deg\tte_max_m\tvoxel_m\ttarget_from_source";
+pub const PAIRS_HEADER: &str =
+    "name\tdataset\tsource\ttarget\tre_max_deg\tte_max_m\tvoxel_m\ttarget_from_source";
 
 fn parse_f64(s: &str, what: &str, line: usize, path: &Path) -> Result<f64> {
-    s.trim().parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| {
-        Error::format(path, format!("line {line}: `{what}` is not a number: `{}`", s.trim()))
-    })
+    s.trim()
+        .parse::<f64>()
+        .ok()
+        .filter(|v| v.is_finite())
+        .ok_or_else(|| Error::format(path, format!("line {line}: `{what}` is not a number: `{}`", s.trim())))
 }
 
 fn parse_matrix(text: &str, line: usize, path: &Path) -> Result<Transform> {
@@ -76,10 +79,8 @@ pub fn read_pairs_tsv(path: &Path) -> Result<Vec<PairSpec>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     let base = path.parent().unwrap_or_else(|| Path::new("."));
     let mut lines = text.lines().enumerate();
-    let header: Vec<&str> = lines
-        .next()
-        .map(|(_, l)| l.split('\t').map(str::trim).collect())
-        .unwrap_or_default();
+    let header: Vec<&str> =
+        lines.next().map(|(_, l)| l.split('\t').map(str::trim).collect()).unwrap_or_default();
     let want: Vec<&str> = PAIRS_HEADER.split('\t').collect();
     if header != want {
         return Err(Error::format(
@@ -95,7 +96,10 @@ pub fn read_pairs_tsv(path: &Path) -> Result<Vec<PairSpec>> {
         }
         let f: Vec<&str> = line.split('\t').collect();
         if f.len() != 8 {
-            return Err(Error::format(path, format!("line {n}: {} tab-separated fields, expected 8", f.len())));
+            return Err(Error::format(
+                path,
+                format!("line {n}: {} tab-separated fields, expected 8", f.len()),
+            ));
         }
         pairs.push(PairSpec {
             name: f[0].trim().to_string(),
@@ -153,24 +157,25 @@ pub fn read_gt_log(gt_log: &Path, fragments: &Path) -> Result<Vec<PairSpec>> {
         .and_then(|p| p.file_name())
         .map(|s| s.to_string_lossy().to_string())
         .unwrap_or_default();
-    let lines: Vec<(usize, &str)> = text
-        .lines()
-        .enumerate()
-        .map(|(i, l)| (i + 1, l))
-        .filter(|(_, l)| !l.trim().is_empty())
-        .collect();
+    let lines: Vec<(usize, &str)> =
+        text.lines().enumerate().map(|(i, l)| (i + 1, l)).filter(|(_, l)| !l.trim().is_empty()).collect();
     if !lines.len().is_multiple_of(5) {
-        return Err(Error::format(gt_log, format!("{} non-empty lines; gt.log records are 5 lines each", lines.len())));
+        return Err(Error::format(
+            gt_log,
+            format!("{} non-empty lines; gt.log records are 5 lines each", lines.len()),
+        ));
     }
     let mut pairs = Vec::new();
     for rec in lines.chunks_exact(5) {
         let (n, head) = rec[0];
         let ids: Vec<&str> = head.split_whitespace().collect();
-        let (Some(i), Some(j)) = (
-            ids.first().and_then(|s| s.parse::<u32>().ok()),
-            ids.get(1).and_then(|s| s.parse::<u32>().ok()),
-        ) else {
-            return Err(Error::format(gt_log, format!("line {n}: expected `i j n`, found `{}`", head.trim())));
+        let (Some(i), Some(j)) =
+            (ids.first().and_then(|s| s.parse::<u32>().ok()), ids.get(1).and_then(|s| s.parse::<u32>().ok()))
+        else {
+            return Err(Error::format(
+                gt_log,
+                format!("line {n}: expected `i j n`, found `{}`", head.trim()),
+            ));
         };
         let body: String = rec[1..].iter().map(|(_, l)| *l).collect::<Vec<_>>().join(" ");
         let t = parse_matrix(&body, n + 1, gt_log)?;
@@ -237,7 +242,11 @@ mod tests {
         assert_eq!(back[0].source, pairs[0].source);
         let e = crate::metrics::pose_error(&back[0].target_from_source, &t);
         assert!(e.rotation_deg < 1e-6 && e.translation_m < 1e-8);
-        std::fs::write(&p, format!("{PAIRS_HEADER}\na\tb\tc\td\t15\tx\t0.05\t1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1\n")).unwrap();
+        std::fs::write(
+            &p,
+            format!("{PAIRS_HEADER}\na\tb\tc\td\t15\tx\t0.05\t1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1\n"),
+        )
+        .unwrap();
         let err = read_pairs_tsv(&p).unwrap_err().to_string();
         assert!(err.contains("line 2") && err.contains("te_max_m"), "{err}");
         std::fs::write(&p, "bad header\n").unwrap();

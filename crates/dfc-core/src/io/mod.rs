@@ -27,11 +27,7 @@ pub use ply::write_ply;
 /// non-finite coordinates.
 pub fn read_cloud(path: impl AsRef<Path>) -> Result<PointCloud> {
     let path = path.as_ref();
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(str::to_ascii_lowercase)
-        .unwrap_or_default();
+    let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).unwrap_or_default();
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     let cloud = match ext.as_str() {
         "ply" => ply::parse_ply(&bytes, path)?,

@@ -47,9 +47,9 @@ pub fn parse_npy_matrix(bytes: &[u8], path: &Path, cols: usize) -> Result<(usize
         _ => return Err(fmt("NPY file ends inside its preamble".into())),
     };
     let data_start = header_start + header_len;
-    let header = bytes.get(header_start..data_start).ok_or_else(|| {
-        fmt(format!("NPY header declares {header_len} bytes but the file ends first"))
-    })?;
+    let header = bytes
+        .get(header_start..data_start)
+        .ok_or_else(|| fmt(format!("NPY header declares {header_len} bytes but the file ends first")))?;
     let header = String::from_utf8_lossy(header);
 
     let descr = dict_value(&header, "descr")
@@ -233,14 +233,11 @@ mod tests {
     #[test]
     fn wrong_shape_or_dtype() {
         let data = [0u8; 64];
-        let m =
-            err_msg(&npy(1, "{'descr': '<f4', 'fortran_order': False, 'shape': (4, 4), }", &data));
+        let m = err_msg(&npy(1, "{'descr': '<f4', 'fortran_order': False, 'shape': (4, 4), }", &data));
         assert!(m.contains("shape (4, 4)"), "{m}");
-        let m =
-            err_msg(&npy(1, "{'descr': '<f4', 'fortran_order': False, 'shape': (12,), }", &data));
+        let m = err_msg(&npy(1, "{'descr': '<f4', 'fortran_order': False, 'shape': (12,), }", &data));
         assert!(m.contains("shape (12,)"), "{m}");
-        let m =
-            err_msg(&npy(1, "{'descr': '<i4', 'fortran_order': False, 'shape': (2, 3), }", &data));
+        let m = err_msg(&npy(1, "{'descr': '<i4', 'fortran_order': False, 'shape': (2, 3), }", &data));
         assert!(m.contains("dtype '<i4'"), "{m}");
         let m = err_msg(&npy(
             1,
@@ -253,11 +250,8 @@ mod tests {
     #[test]
     fn size_checks() {
         let data = [0u8; 24];
-        let m = err_msg(&npy(
-            1,
-            "{'descr': '<f4', 'fortran_order': False, 'shape': (4000000000, 3), }",
-            &data,
-        ));
+        let m =
+            err_msg(&npy(1, "{'descr': '<f4', 'fortran_order': False, 'shape': (4000000000, 3), }", &data));
         assert!(m.contains("at most 2 rows"), "{m}");
         let m = err_msg(&npy(
             1,

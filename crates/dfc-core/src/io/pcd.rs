@@ -200,9 +200,9 @@ fn parse_header(bytes: &[u8], path: &Path) -> Result<Header> {
     }
     let points = match (points, width, height) {
         (Some(p), ..) => p,
-        (None, Some(w), h) => w
-            .checked_mul(h.unwrap_or(1))
-            .ok_or_else(|| fmt("PCD WIDTH * HEIGHT is too large".into()))?,
+        (None, Some(w), h) => {
+            w.checked_mul(h.unwrap_or(1)).ok_or_else(|| fmt("PCD WIDTH * HEIGHT is too large".into()))?
+        }
         (None, None, _) => return Err(fmt("PCD header has neither POINTS nor WIDTH".into())),
     };
     Ok(Header { fields, points, data, body_start, line_count: line_no })
@@ -245,9 +245,9 @@ fn read_binary(
     for (i, rec) in data.chunks_exact(stride).enumerate() {
         let mut p = [0f32; 3];
         for (c, &(ty, off)) in p.iter_mut().zip(&plan) {
-            *c = ty.read_f32_at(rec, off, false).ok_or_else(|| {
-                Error::format(path, format!("PCD body ends after {i} of {count} points"))
-            })?;
+            *c = ty
+                .read_f32_at(rec, off, false)
+                .ok_or_else(|| Error::format(path, format!("PCD body ends after {i} of {count} points")))?;
         }
         if !p.iter().any(|c| c.is_nan()) {
             points.push(p);
@@ -273,8 +273,7 @@ fn read_ascii(
             format!("PCD header declares {count} points but the body holds at most {at_most}"),
         ));
     }
-    let cols: Vec<usize> =
-        xyz.iter().map(|&f| token.get(f).copied().unwrap_or(usize::MAX)).collect();
+    let cols: Vec<usize> = xyz.iter().map(|&f| token.get(f).copied().unwrap_or(usize::MAX)).collect();
     let needed = cols.iter().copied().max().unwrap_or(0).saturating_add(1);
     // A moderately short body is read up to where it ends, for an exact message.
     let mut points = Vec::with_capacity(count.min(at_most));
@@ -284,8 +283,7 @@ fn read_ascii(
             break;
         }
         let line_no = header.line_count + 1 + k;
-        let words: Vec<&[u8]> =
-            line.split(u8::is_ascii_whitespace).filter(|w| !w.is_empty()).collect();
+        let words: Vec<&[u8]> = line.split(u8::is_ascii_whitespace).filter(|w| !w.is_empty()).collect();
         if words.is_empty() {
             continue;
         }
@@ -406,10 +404,7 @@ mod tests {
 
     #[test]
     fn nan_points_are_dropped() {
-        let b = binary(
-            &[[1.0, 2.0, 3.0], [f64::NAN, 0.0, 0.0], [4.0, 5.0, f64::NAN], [7.0, 8.0, 9.0]],
-            true,
-        );
+        let b = binary(&[[1.0, 2.0, 3.0], [f64::NAN, 0.0, 0.0], [4.0, 5.0, f64::NAN], [7.0, 8.0, 9.0]], true);
         let c = parse_pcd(&b, p()).unwrap();
         assert_eq!(c.points, vec![[1.0, 2.0, 3.0], [7.0, 8.0, 9.0]]);
         let a = ASCII.replace("-0.5 1e-3 7", "nan nan nan");
@@ -435,18 +430,13 @@ mod tests {
         assert!(m.contains("unsupported TYPE"), "{m}");
         let m = err_msg(&ASCII.replace("POINTS 3", "POINTS three").into_bytes());
         assert!(m.contains("POINTS value"), "{m}");
-        let m = err_msg(
-            &ASCII.replace("COUNT 1 1 1 1", "COUNT 18446744073709551615 1 1 1").into_bytes(),
-        );
+        let m = err_msg(&ASCII.replace("COUNT 1 1 1 1", "COUNT 18446744073709551615 1 1 1").into_bytes());
         assert!(m.contains("too large") || m.contains("COUNT"), "{m}");
     }
 
     #[test]
     fn points_default_to_width_times_height() {
-        let a = ASCII
-            .replace("POINTS 3\n", "")
-            .replace("WIDTH 3", "WIDTH 1")
-            .replace("HEIGHT 1", "HEIGHT 3");
+        let a = ASCII.replace("POINTS 3\n", "").replace("WIDTH 3", "WIDTH 1").replace("HEIGHT 1", "HEIGHT 3");
         assert_eq!(parse_pcd(a.as_bytes(), p()).unwrap().len(), 3);
     }
 

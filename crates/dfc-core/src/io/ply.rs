@@ -200,9 +200,8 @@ fn vertex_layout(vertex: &Element, path: &Path) -> Result<VertexLayout> {
     };
     let mut targets = Vec::with_capacity(6);
     for name in ["x", "y", "z"] {
-        let i = find(name)?.ok_or_else(|| {
-            Error::format(path, format!("PLY vertex element has no `{name}` property"))
-        })?;
+        let i = find(name)?
+            .ok_or_else(|| Error::format(path, format!("PLY vertex element has no `{name}` property")))?;
         targets.push(i);
     }
     let normals = [find("nx")?, find("ny")?, find("nz")?];
@@ -244,8 +243,7 @@ fn parse_header(bytes: &[u8], path: &Path) -> Result<Header> {
             break next;
         }
         let is_keyword = |kw: &[u8]| {
-            line.strip_prefix(kw)
-                .is_some_and(|r| r.first().is_some_and(|&c| c == b' ' || c == b'\t'))
+            line.strip_prefix(kw).is_some_and(|r| r.first().is_some_and(|&c| c == b' ' || c == b'\t'))
         };
         if is_keyword(b"element") || is_keyword(b"format") {
             // ply-rs parses the numbers of these lines with `u64::from_str(..).unwrap()`.
@@ -282,17 +280,15 @@ fn parse_header(bytes: &[u8], path: &Path) -> Result<Header> {
                 .map(|(pname, p)| {
                     let prop = match &p.data_type {
                         PropertyType::Scalar(s) => Prop::Scalar(Scalar::from_ply(s)),
-                        PropertyType::List(c, s) => {
-                            Prop::List(Scalar::from_ply(c), Scalar::from_ply(s))
-                        }
+                        PropertyType::List(c, s) => Prop::List(Scalar::from_ply(c), Scalar::from_ply(s)),
                     };
                     (pname.clone(), prop)
                 })
                 .collect(),
         })
         .collect();
-    let consistent = elements.len() == declared.len()
-        && elements.iter().zip(&declared).all(|(e, &n)| e.props.len() == n);
+    let consistent =
+        elements.len() == declared.len() && elements.iter().zip(&declared).all(|(e, &n)| e.props.len() == n);
     if !consistent {
         return Err(fmt("PLY header repeats an element or property name".into()));
     }
@@ -312,13 +308,8 @@ fn parse_header(bytes: &[u8], path: &Path) -> Result<Header> {
 /// Rejects a header line with a run of digits that does not fit a `u64` (ply-rs would panic).
 fn check_digit_runs(line: &[u8], line_no: usize, path: &Path) -> Result<()> {
     for run in line.split(|c| !c.is_ascii_digit()) {
-        if !run.is_empty()
-            && std::str::from_utf8(run).ok().and_then(|s| s.parse::<u64>().ok()).is_none()
-        {
-            return Err(Error::format(
-                path,
-                format!("PLY header line {line_no}: number too large"),
-            ));
+        if !run.is_empty() && std::str::from_utf8(run).ok().and_then(|s| s.parse::<u64>().ok()).is_none() {
+            return Err(Error::format(path, format!("PLY header line {line_no}: number too large")));
         }
     }
     Ok(())
@@ -377,8 +368,7 @@ fn walk_instance(
                 if n < 0.0 {
                     return None;
                 }
-                off =
-                    off.checked_add(c.size())?.checked_add((n as usize).checked_mul(s.size())?)?;
+                off = off.checked_add(c.size())?.checked_add((n as usize).checked_mul(s.size())?)?;
             }
         }
         if off > b.len() {
@@ -409,8 +399,7 @@ fn skip_binary<'a>(
             // Each instance has a list, hence at least one byte: this loop ends within
             // `body.len()` iterations.
             for i in 0..e.count {
-                let len =
-                    walk_instance(body, &e.props, big_endian, |_, _| {}).ok_or_else(|| ends(i))?;
+                let len = walk_instance(body, &e.props, big_endian, |_, _| {}).ok_or_else(|| ends(i))?;
                 body = body.get(len..).ok_or_else(|| ends(i))?;
             }
         }
@@ -520,8 +509,7 @@ fn read_binary(
         .ok_or_else(|| truncated(i, count, path))?;
         let mut v = [0f32; 6];
         for ((slot, &ty), &off) in v.iter_mut().zip(&types).zip(&offsets) {
-            *slot =
-                ty.read_f32_at(rest, off, big_endian).ok_or_else(|| truncated(i, count, path))?;
+            *slot = ty.read_f32_at(rest, off, big_endian).ok_or_else(|| truncated(i, count, path))?;
         }
         values.push(v);
         rest = rest.get(len..).ok_or_else(|| truncated(i, count, path))?;
@@ -653,8 +641,7 @@ fn read_ascii(
         for ((name, p), &slot) in vertex.props.iter().zip(&slot_of) {
             match p {
                 Prop::Scalar(_) => {
-                    let (tok, line) =
-                        tokens.next_token().ok_or_else(|| truncated(i, count, path))?;
+                    let (tok, line) = tokens.next_token().ok_or_else(|| truncated(i, count, path))?;
                     let bad = || {
                         Error::format(
                             path,
@@ -671,8 +658,8 @@ fn read_ascii(
                     }
                 }
                 Prop::List(..) => {
-                    let n = list_len(&mut tokens, "vertex", name)?
-                        .ok_or_else(|| truncated(i, count, path))?;
+                    let n =
+                        list_len(&mut tokens, "vertex", name)?.ok_or_else(|| truncated(i, count, path))?;
                     for _ in 0..n {
                         tokens.next_token().ok_or_else(|| truncated(i, count, path))?;
                     }
@@ -869,9 +856,7 @@ mod tests {
                  property {normal_type} ny\nproperty {normal_type} nz\nend_header\n"
             )
             .into_bytes();
-            for (q, n) in
-                [([1f32, 2.0, 3.0], [0f32, 0.0, 1.0]), ([-4.0, 5.5, 6.0], [0.6, 0.8, 0.0])]
-            {
+            for (q, n) in [([1f32, 2.0, 3.0], [0f32, 0.0, 1.0]), ([-4.0, 5.5, 6.0], [0.6, 0.8, 0.0])] {
                 b.push(9);
                 for c in [q[2], q[1], q[0]] {
                     b.extend_from_slice(&c.to_be_bytes());
@@ -961,8 +946,7 @@ mod tests {
     fn not_a_ply_and_garbage_headers() {
         assert!(err_msg(b"solid cube\nfacet normal 0 0 1\n").contains("not a PLY"));
         assert!(err_msg(&[0x93, 0xff, 0x00, 0x10, b'\n']).contains("not a PLY"));
-        let m =
-            err_msg(b"ply\nformat ascii 1.0\nelement vertex 1\nbogus line\nend_header\n1 2 3\n");
+        let m = err_msg(b"ply\nformat ascii 1.0\nelement vertex 1\nbogus line\nend_header\n1 2 3\n");
         assert!(m.contains("invalid PLY header"), "{m}");
         let m = err_msg(b"ply\nelement vertex 1\nproperty float x\nend_header\n1\n");
         assert!(m.contains("invalid PLY header"), "{m}");
@@ -1034,8 +1018,7 @@ mod tests {
             b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float y\nproperty float z\nend_header\n1 2\n",
         );
         assert!(m.contains("no `x` property"), "{m}");
-        let m =
-            err_msg(b"ply\nformat ascii 1.0\nelement point 1\nproperty float x\nend_header\n1\n");
+        let m = err_msg(b"ply\nformat ascii 1.0\nelement point 1\nproperty float x\nend_header\n1\n");
         assert!(m.contains("no `vertex` element"), "{m}");
         let m = err_msg(
             b"ply\nformat ascii 1.0\nelement vertex 1\nproperty list uchar float x\nproperty float y\n\
@@ -1084,17 +1067,15 @@ mod tests {
             let plain = encode_ply(&cloud).unwrap();
             cloud.normals = Some(vec![[0.0, 0.0, 1.0]; 5]);
             let normals = encode_ply(&cloud).unwrap();
-            let ascii =
-                b"ply\nformat ascii 1.0\nelement face 1\nproperty list uchar int vertex_indices\n\
+            let ascii = b"ply\nformat ascii 1.0\nelement face 1\nproperty list uchar int vertex_indices\n\
                           element vertex 2\nproperty float x\nproperty float y\nproperty float z\n\
                           end_header\n3 0 1 2\n1 2 3\n4 5 6\n"
-                    .to_vec();
-            let lists =
-                b"ply\nformat binary_big_endian 1.0\nelement face 1\nproperty list uchar int v\n\
+                .to_vec();
+            let lists = b"ply\nformat binary_big_endian 1.0\nelement face 1\nproperty list uchar int v\n\
                           element vertex 1\nproperty float x\nproperty list uchar uchar l\n\
                           property float y\nproperty float z\nend_header\n\x01\x00\x00\x00\x02\
                           \x00\x00\x00\x00\x01\x05\x00\x00\x00\x00\x00\x00\x00\x00"
-                    .to_vec();
+                .to_vec();
             vec![plain, normals, ascii, lists]
         }
 

@@ -24,8 +24,7 @@ pub fn parse_xyz(bytes: &[u8], path: &Path) -> Result<PointCloud> {
             continue;
         }
         let line_no = k + 1;
-        let mut values =
-            line.split(|&c| c.is_ascii_whitespace() || c == b',').filter(|w| !w.is_empty());
+        let mut values = line.split(|&c| c.is_ascii_whitespace() || c == b',').filter(|w| !w.is_empty());
         let mut p = [0f32; 3];
         for (i, c) in p.iter_mut().enumerate() {
             let Some(w) = values.next() else {
@@ -63,10 +62,7 @@ mod tests {
         let text = "\u{feff}# header comment\n// another\n\n1 2 3\n  4.5,\t-6, 7e1  \r\n\
                     8,9,10,0,0,1\n11 12 13 255 0 0 0.5\n";
         let c = parse_xyz(text.as_bytes(), p()).unwrap();
-        assert_eq!(
-            c.points,
-            vec![[1.0, 2.0, 3.0], [4.5, -6.0, 70.0], [8.0, 9.0, 10.0], [11.0, 12.0, 13.0]]
-        );
+        assert_eq!(c.points, vec![[1.0, 2.0, 3.0], [4.5, -6.0, 70.0], [8.0, 9.0, 10.0], [11.0, 12.0, 13.0]]);
         assert!(c.normals.is_none(), "six columns are not read as normals");
     }
 

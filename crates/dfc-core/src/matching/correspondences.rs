@@ -52,14 +52,10 @@ pub fn match_features(
     let target_index = FeatureIndex::new(target_features)?;
     let pairs: Vec<(u32, u32)> = if options.mutual {
         let source_index = FeatureIndex::new(source_features)?;
-        let forward: Vec<u32> = source_features
-            .par_iter()
-            .map(|f| target_index.nearest(f).map_or(u32::MAX, |r| r.0))
-            .collect();
-        let backward: Vec<u32> = target_features
-            .par_iter()
-            .map(|f| source_index.nearest(f).map_or(u32::MAX, |r| r.0))
-            .collect();
+        let forward: Vec<u32> =
+            source_features.par_iter().map(|f| target_index.nearest(f).map_or(u32::MAX, |r| r.0)).collect();
+        let backward: Vec<u32> =
+            target_features.par_iter().map(|f| source_index.nearest(f).map_or(u32::MAX, |r| r.0)).collect();
         let mutual: Vec<(u32, u32)> = forward
             .iter()
             .enumerate()
@@ -91,20 +87,36 @@ mod tests {
 
     #[test]
     fn matches_identical_features_and_caps() {
-        let feats: Vec<Fpfh> = (0..100).map(|i| {
-            let mut f = [0.0f32; 33];
-            f[i % 33] = 100.0 + i as f32;
-            f[(i * 7) % 33] += i as f32;
-            f
-        }).collect();
+        let feats: Vec<Fpfh> = (0..100)
+            .map(|i| {
+                let mut f = [0.0f32; 33];
+                f[i % 33] = 100.0 + i as f32;
+                f[(i * 7) % 33] += i as f32;
+                f
+            })
+            .collect();
         let pts: Vec<Point> = (0..100).map(|i| [i as f32, 0.0, 0.0]).collect();
         let opts = MatchOptions { mutual: true, max_correspondences: 5000, seed: 0 };
         let c = match_features(&pts, &feats, &pts, &feats, &opts).unwrap();
         assert_eq!(c.len(), 100);
         assert!(c.source_index.iter().zip(&c.target_index).all(|(a, b)| a == b));
-        let capped = match_features(&pts, &feats, &pts, &feats, &MatchOptions { mutual: false, max_correspondences: 10, seed: 3 }).unwrap();
+        let capped = match_features(
+            &pts,
+            &feats,
+            &pts,
+            &feats,
+            &MatchOptions { mutual: false, max_correspondences: 10, seed: 3 },
+        )
+        .unwrap();
         assert_eq!(capped.len(), 10);
-        let again = match_features(&pts, &feats, &pts, &feats, &MatchOptions { mutual: false, max_correspondences: 10, seed: 3 }).unwrap();
+        let again = match_features(
+            &pts,
+            &feats,
+            &pts,
+            &feats,
+            &MatchOptions { mutual: false, max_correspondences: 10, seed: 3 },
+        )
+        .unwrap();
         assert_eq!(capped, again);
     }
 }

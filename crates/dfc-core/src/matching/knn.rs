@@ -129,11 +129,15 @@ fn principal_basis(all: &[[f32; FPFH_DIM]]) -> ([f32; FPFH_DIM], Vec<[f32; FPFH_
             cov[(r, c)] = cov[(c, r)];
         }
     }
-    let identity = || (0..FPFH_DIM).map(|r| {
-        let mut row = [0.0f32; FPFH_DIM];
-        row[r] = 1.0;
-        row
-    }).collect::<Vec<_>>();
+    let identity = || {
+        (0..FPFH_DIM)
+            .map(|r| {
+                let mut row = [0.0f32; FPFH_DIM];
+                row[r] = 1.0;
+                row
+            })
+            .collect::<Vec<_>>()
+    };
     let basis = match cov.self_adjoint_eigen(faer::Side::Upper) {
         Ok(e) => {
             let u = e.U();

@@ -79,21 +79,30 @@ impl OnnxModel {
     pub fn run(&self, correspondences: &[[f32; 6]], tau_m: f32) -> Result<ModelOutput> {
         let n = correspondences.len();
         if n < 16 {
-            return Err(Error::InvalidInput(format!("the network needs at least 16 correspondences, got {n}")));
+            return Err(Error::InvalidInput(format!(
+                "the network needs at least 16 correspondences, got {n}"
+            )));
         }
         let flat: Vec<f32> = correspondences.iter().flatten().copied().collect();
-        let input = TensorRef::from_array_view(([1usize, n, 6], &flat[..])).map_err(|e| model_error(&self.path, e))?;
+        let input = TensorRef::from_array_view(([1usize, n, 6], &flat[..]))
+            .map_err(|e| model_error(&self.path, e))?;
         let tau = [tau_m];
         let tau = TensorRef::from_array_view(([1usize], &tau[..])).map_err(|e| model_error(&self.path, e))?;
-        let mut session = self.session.lock().map_err(|_| model_error(&self.path, "a previous run panicked"))?;
+        let mut session =
+            self.session.lock().map_err(|_| model_error(&self.path, "a previous run panicked"))?;
         let outputs = session
             .run(ort::inputs!["correspondences" => input, "tau_m" => tau])
             .map_err(|e| model_error(&self.path, e))?;
         let get = |name: &str, want: usize| -> Result<Vec<f32>> {
-            let value = outputs.get(name).ok_or_else(|| model_error(&self.path, format!("no output named `{name}`")))?;
+            let value = outputs
+                .get(name)
+                .ok_or_else(|| model_error(&self.path, format!("no output named `{name}`")))?;
             let (_, data) = value.try_extract_tensor::<f32>().map_err(|e| model_error(&self.path, e))?;
             if data.len() != want {
-                return Err(model_error(&self.path, format!("output `{name}` has {} values, expected {want}", data.len())));
+                return Err(model_error(
+                    &self.path,
+                    format!("output `{name}` has {} values, expected {want}", data.len()),
+                ));
             }
             Ok(data.to_vec())
         };

@@ -97,16 +97,15 @@ pub fn icp(
     let mut t = *initial;
     let max_d2 = (p.max_correspondence_distance_m * p.max_correspondence_distance_m) as f32;
     let plane = p.method == IcpMethod::PointToPlane && target_normals.is_some();
-    let mut result = IcpResult { target_from_source: t, iterations: 0, converged: false, fitness: 0.0, rmse_m: 0.0 };
+    let mut result =
+        IcpResult { target_from_source: t, iterations: 0, converged: false, fitness: 0.0, rmse_m: 0.0 };
     if source.is_empty() || target_index.is_empty() {
         return result;
     }
     for it in 0..p.max_iterations {
         let moved: Vec<Point> = source.par_iter().map(|x| t.apply(*x)).collect();
-        let pairs: Vec<Option<(u32, f32)>> = moved
-            .par_iter()
-            .map(|q| target_index.nearest(q).filter(|&(_, d2)| d2 <= max_d2))
-            .collect();
+        let pairs: Vec<Option<(u32, f32)>> =
+            moved.par_iter().map(|q| target_index.nearest(q).filter(|&(_, d2)| d2 <= max_d2)).collect();
         let matched = pairs.iter().flatten().count();
         let sse: f64 = pairs.iter().flatten().map(|&(_, d2)| f64::from(d2)).sum();
         result.fitness = matched as f64 / source.len() as f64;
@@ -129,7 +128,11 @@ pub fn icp(
                         let xs = x.map(f64::from);
                         let d = [xs[0] - f64::from(y[0]), xs[1] - f64::from(y[1]), xs[2] - f64::from(y[2])];
                         let r = nrm[0] * d[0] + nrm[1] * d[1] + nrm[2] * d[2];
-                        let cx = [xs[1] * nrm[2] - xs[2] * nrm[1], xs[2] * nrm[0] - xs[0] * nrm[2], xs[0] * nrm[1] - xs[1] * nrm[0]];
+                        let cx = [
+                            xs[1] * nrm[2] - xs[2] * nrm[1],
+                            xs[2] * nrm[0] - xs[0] * nrm[2],
+                            xs[0] * nrm[1] - xs[1] * nrm[0],
+                        ];
                         let jrow = [cx[0], cx[1], cx[2], nrm[0], nrm[1], nrm[2]];
                         for u in 0..6 {
                             for v in u..6 {
@@ -211,7 +214,13 @@ mod tests {
         let truth = Transform::from_axis_angle([0.3, 1.0, -0.2], 0.05, [0.03, -0.02, 0.04]);
         let source: Vec<Point> = target.iter().map(|p| truth.inverse().apply(*p)).collect();
         for method in [IcpMethod::PointToPlane, IcpMethod::PointToPoint] {
-            let p = IcpParams { method, max_correspondence_distance_m: 0.2, max_iterations: 60, tolerance_rad: 1e-7, tolerance_m: 1e-7 };
+            let p = IcpParams {
+                method,
+                max_correspondence_distance_m: 0.2,
+                max_iterations: 60,
+                tolerance_rad: 1e-7,
+                tolerance_m: 1e-7,
+            };
             let r = icp(&source, &target, Some(&normals), &idx, &Transform::IDENTITY, &p);
             let e = r.target_from_source * truth.inverse();
             assert!(e.angle_rad().to_degrees() < 0.05, "{method:?}: {}", e.angle_rad().to_degrees());

@@ -105,7 +105,9 @@ impl SoaCorrespondences {
         };
         let mut counts = [0u32; W];
         let mut scores = [0.0f32; W];
-        let chunks = self.sx.chunks_exact(W)
+        let chunks = self
+            .sx
+            .chunks_exact(W)
             .zip(self.sy.chunks_exact(W))
             .zip(self.sz.chunks_exact(W))
             .zip(self.tx.chunks_exact(W))
@@ -228,7 +230,8 @@ pub fn sum_lanes(v: &[f32]) -> f32 {
             lanes[k] += c[k];
         }
     }
-    let mut s = ((lanes[0] + lanes[4]) + (lanes[1] + lanes[5])) + ((lanes[2] + lanes[6]) + (lanes[3] + lanes[7]));
+    let mut s =
+        ((lanes[0] + lanes[4]) + (lanes[1] + lanes[5])) + ((lanes[2] + lanes[6]) + (lanes[3] + lanes[7]));
     for x in rest {
         s += x;
     }
@@ -250,7 +253,8 @@ pub fn dot_lanes(a: &[f32], b: &[f32]) -> f32 {
             lanes[k] += x[k] * y[k];
         }
     }
-    let mut s = ((lanes[0] + lanes[4]) + (lanes[1] + lanes[5])) + ((lanes[2] + lanes[6]) + (lanes[3] + lanes[7]));
+    let mut s =
+        ((lanes[0] + lanes[4]) + (lanes[1] + lanes[5])) + ((lanes[2] + lanes[6]) + (lanes[3] + lanes[7]));
     for (x, y) in ra.iter().zip(rb) {
         s += x * y;
     }
@@ -273,7 +277,8 @@ mod tests {
             let want: f64 = row.iter().map(|&v| f64::from(v)).sum::<f64>() - 1.0;
             assert!((f64::from(d[i]) - want).abs() < 1e-3 * want.max(1.0), "{i}: {} vs {want}", d[i]);
         }
-        let d1 = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap().install(|| soa.degrees(100.0));
+        let d1 =
+            rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap().install(|| soa.degrees(100.0));
         assert_eq!(d, d1);
     }
 

@@ -159,20 +159,21 @@ pub fn top_k(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) {
     }
     let mut min_val = 0.0f32;
     let mut min_pos = 0usize;
-    let mut consider = |j: usize, v: f32, top: &mut Vec<(f32, u32)>, min_val: &mut f32, min_pos: &mut usize| {
-        if v <= *min_val && (top.len() == k || v <= 0.0) {
-            return;
-        }
-        if top.len() < k {
-            top.push((v, j as u32));
-            if top.len() == k {
+    let mut consider =
+        |j: usize, v: f32, top: &mut Vec<(f32, u32)>, min_val: &mut f32, min_pos: &mut usize| {
+            if v <= *min_val && (top.len() == k || v <= 0.0) {
+                return;
+            }
+            if top.len() < k {
+                top.push((v, j as u32));
+                if top.len() == k {
+                    (*min_pos, *min_val) = weakest(top);
+                }
+            } else {
+                top[*min_pos] = (v, j as u32);
                 (*min_pos, *min_val) = weakest(top);
             }
-        } else {
-            top[*min_pos] = (v, j as u32);
-            (*min_pos, *min_val) = weakest(top);
-        }
-    };
+        };
     // Chunks of 8 are first tested as a whole (a branch-free max): once the buffer is full, most
     // chunks hold nothing above its minimum and are skipped without a mispredicted branch each.
     const W: usize = 8;

@@ -14,11 +14,11 @@
 
 use rayon::prelude::*;
 
+use super::SolverResult;
 use super::compatibility::{SoaCorrespondences, dot_lanes};
 use super::consistency::{principal_vector, top_k};
 use super::svd::weighted_procrustes;
 use super::verify::inlier_mask;
-use super::SolverResult;
 use crate::cloud::Correspondences;
 use crate::geometry::Transform;
 
@@ -176,7 +176,8 @@ pub fn solve_traced(
         power_iterations: p.power_iterations,
         refine_iterations: p.refine_iterations,
     };
-    let (t, count, _) = super::consistency::refine_public(c, &soa, winner, per_seed[best].3, per_seed[best].4, &params);
+    let (t, count, _) =
+        super::consistency::refine_public(c, &soa, winner, per_seed[best].3, per_seed[best].4, &params);
     let result = SolverResult {
         target_from_source: t,
         num_inliers: count,
@@ -197,7 +198,13 @@ pub fn solve_traced(
 
 /// Runs DFM (see [`solve_traced`]) and returns the result only.
 #[must_use]
-pub fn solve(c: &Correspondences, features: &[f32], dim: usize, confidence: &[f32], p: &DfmParams) -> Option<SolverResult> {
+pub fn solve(
+    c: &Correspondences,
+    features: &[f32],
+    dim: usize,
+    confidence: &[f32],
+    p: &DfmParams,
+) -> Option<SolverResult> {
     solve_traced(c, features, dim, confidence, p).map(|r| r.0)
 }
 
@@ -218,7 +225,15 @@ mod tests {
         }
         let conf: Vec<f32> = (0..c.len()).map(|i| ((i * 7919) % 1000) as f32 / 1000.0).collect();
         for weighting in [Weighting::Power, Weighting::Eigenvector] {
-            let p = DfmParams { num_seeds: 200, k: 40, sigma: 1.0, inlier_threshold_m: 0.1, power_iterations: 20, weighting, refine_iterations: 20 };
+            let p = DfmParams {
+                num_seeds: 200,
+                k: 40,
+                sigma: 1.0,
+                inlier_threshold_m: 0.1,
+                power_iterations: 20,
+                weighting,
+                refine_iterations: 20,
+            };
             let (r, trace) = solve_traced(&c, &f, dim, &conf, &p).unwrap();
             let e = r.target_from_source * truth.inverse();
             assert!(e.angle_rad().to_degrees() < 1.0, "{weighting:?}");

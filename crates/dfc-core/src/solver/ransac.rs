@@ -49,7 +49,8 @@ pub fn solve(c: &Correspondences, p: &RansacParams) -> Option<SolverResult> {
     let mut scored = 0usize;
     let mut chunk = 0usize;
     while chunk * CHUNK < needed.min(p.max_iterations) {
-        let batch: Vec<usize> = (chunk..chunk + CHUNKS_PER_BATCH).filter(|&b| b * CHUNK < p.max_iterations).collect();
+        let batch: Vec<usize> =
+            (chunk..chunk + CHUNKS_PER_BATCH).filter(|&b| b * CHUNK < p.max_iterations).collect();
         chunk += CHUNKS_PER_BATCH;
         let results: Vec<(Option<(usize, f64, usize, Transform)>, usize)> = batch
             .par_iter()
@@ -75,7 +76,9 @@ pub fn solve(c: &Correspondences, p: &RansacParams) -> Option<SolverResult> {
                     if !ok {
                         continue;
                     }
-                    let Some(t) = weighted_procrustes(&c.source, &c.target, &[i as u32, j as u32, k as u32], &[1.0; 3]) else {
+                    let Some(t) =
+                        weighted_procrustes(&c.source, &c.target, &[i as u32, j as u32, k as u32], &[1.0; 3])
+                    else {
                         continue;
                     };
                     evaluated += 1;
@@ -91,9 +94,9 @@ pub fn solve(c: &Correspondences, p: &RansacParams) -> Option<SolverResult> {
         for (r, e) in results {
             scored += e;
             if let Some(r) = r {
-                let better = best.as_ref().is_none_or(|b| {
-                    r.0 > b.0 || (r.0 == b.0 && (r.1 > b.1 || (r.1 == b.1 && r.2 < b.2)))
-                });
+                let better = best
+                    .as_ref()
+                    .is_none_or(|b| r.0 > b.0 || (r.0 == b.0 && (r.1 > b.1 || (r.1 == b.1 && r.2 < b.2))));
                 if better {
                     best = Some(r);
                 }
@@ -130,11 +133,21 @@ mod tests {
     #[test]
     fn finds_pose_and_is_deterministic() {
         let (c, truth) = noisy_problem(3, 1000, 0.3);
-        let p = RansacParams { max_iterations: 20_000, confidence: 0.999, edge_ratio: 0.9, inlier_threshold_m: 0.1, seed: 1 };
+        let p = RansacParams {
+            max_iterations: 20_000,
+            confidence: 0.999,
+            edge_ratio: 0.9,
+            inlier_threshold_m: 0.1,
+            seed: 1,
+        };
         let a = solve(&c, &p).unwrap();
         let e = a.target_from_source * truth.inverse();
         assert!(e.angle_rad().to_degrees() < 2.0);
-        let b = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap().install(|| solve(&c, &p).unwrap());
+        let b = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap()
+            .install(|| solve(&c, &p).unwrap());
         assert_eq!(a, b);
     }
 }

@@ -69,7 +69,10 @@ pub fn degeneracy(points: &[Point], tolerance_m: f64) -> Option<String> {
     } else if s[1] < tolerance_m {
         Some(format!("the points lie on a line (spread {:.3} m across it)", s[1]))
     } else if s[0] < tolerance_m {
-        Some(format!("the points lie on a plane (thickness {:.3} m), so rotations and translations within it are not determined", s[0]))
+        Some(format!(
+            "the points lie on a plane (thickness {:.3} m), so rotations and translations within it are not determined",
+            s[0]
+        ))
     } else {
         None
     }
@@ -85,9 +88,12 @@ mod tests {
         assert!(degeneracy(&point, 0.01).unwrap().contains("single point"));
         let line: Vec<Point> = (0..100).map(|i| [i as f32 * 0.1, 0.0, 0.0]).collect();
         assert!(degeneracy(&line, 0.01).unwrap().contains("line"));
-        let plane: Vec<Point> = (0..100).map(|i| [(i % 10) as f32 * 0.1, (i / 10) as f32 * 0.1, 0.0]).collect();
+        let plane: Vec<Point> =
+            (0..100).map(|i| [(i % 10) as f32 * 0.1, (i / 10) as f32 * 0.1, 0.0]).collect();
         assert!(degeneracy(&plane, 0.01).unwrap().contains("plane"));
-        let cube: Vec<Point> = (0..1000).map(|i| [(i % 10) as f32 * 0.1, ((i / 10) % 10) as f32 * 0.1, (i / 100) as f32 * 0.1]).collect();
+        let cube: Vec<Point> = (0..1000)
+            .map(|i| [(i % 10) as f32 * 0.1, ((i / 10) % 10) as f32 * 0.1, (i / 100) as f32 * 0.1])
+            .collect();
         assert!(degeneracy(&cube, 0.01).is_none());
     }
 }
