@@ -11,7 +11,7 @@ use dfc_core::solver::dfm::{DfmParams, Weighting, solve_traced};
 fn rust_and_onnx_match_the_pytorch_reference() {
     let g = dfc_tests::read_npz(&dfc_tests::models("golden/dfc_parity_n500.npz"));
     let (shape, corr) = &g["corr"];
-    let n = shape[0];
+    assert_eq!(shape, &vec![500, 6]);
     let tau = g["tau"].1[0];
     let rows: Vec<[f32; 6]> = corr
         .chunks_exact(6)
