@@ -159,7 +159,7 @@ pub fn top_k(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) {
     }
     let mut min_val = 0.0f32;
     let mut min_pos = 0usize;
-    let mut consider =
+    let consider =
         |j: usize, v: f32, top: &mut Vec<(f32, u32)>, min_val: &mut f32, min_pos: &mut usize| {
             if v <= *min_val && (top.len() == k || v <= 0.0) {
                 return;
