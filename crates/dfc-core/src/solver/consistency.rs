@@ -157,54 +157,76 @@ pub fn top_k(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) {
     if k == 0 {
         return;
     }
-    let mut min_val = 0.0f32;
-    let mut min_pos = 0usize;
-    let consider =
-        |j: usize, v: f32, top: &mut Vec<(f32, u32)>, min_val: &mut f32, min_pos: &mut usize| {
-            if v <= *min_val && (top.len() == k || v <= 0.0) {
-                return;
-            }
-            if top.len() < k {
-                top.push((v, j as u32));
-                if top.len() == k {
-                    (*min_pos, *min_val) = weakest(top);
-                }
-            } else {
-                top[*min_pos] = (v, j as u32);
-                (*min_pos, *min_val) = weakest(top);
-            }
-        };
-    // Chunks of 8 are first tested as a whole (a branch-free max): once the buffer is full, most
+    // `top` is a binary min-heap under `weaker` (the entry to evict first at the root), so a
+    // replacement costs O(log k) instead of a scan of the buffer.
+    let consider = |j: usize, v: f32, top: &mut Vec<(f32, u32)>| {
+        if v <= 0.0 {
+            return;
+        }
+        let e = (v, j as u32);
+        if top.len() < k {
+            top.push(e);
+            let last = top.len() - 1;
+            sift_up(top, last);
+        } else if weaker(top[0], e) {
+            top[0] = e;
+            sift_down(top, 0);
+        }
+    };
+    // Chunks of 8 are first tested as a whole (a branch-free max): once the heap is full, most
     // chunks hold nothing above its minimum and are skipped without a mispredicted branch each.
     const W: usize = 8;
     let chunks = row.chunks_exact(W);
     let tail = chunks.remainder();
     for (c, chunk) in chunks.enumerate() {
         let m = chunk.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
-        if m <= min_val && (top.len() == k || m <= 0.0) {
+        if m <= 0.0 || (top.len() == k && m < top[0].0) {
             continue;
         }
         for (o, &v) in chunk.iter().enumerate() {
-            consider(c * W + o, v, top, &mut min_val, &mut min_pos);
+            consider(c * W + o, v, top);
         }
     }
     let base = row.len() - tail.len();
     for (o, &v) in tail.iter().enumerate() {
-        consider(base + o, v, top, &mut min_val, &mut min_pos);
+        consider(base + o, v, top);
     }
 }
 
-/// Position and value of the entry to evict first: the smallest value, the highest index among
-/// equal values.
-fn weakest(top: &[(f32, u32)]) -> (usize, f32) {
-    let mut pos = 0;
-    for (i, e) in top.iter().enumerate() {
-        let w = top[pos];
-        if e.0 < w.0 || (e.0 == w.0 && e.1 > w.1) {
-            pos = i;
+/// Whether `a` is evicted before `b`: a smaller value, or an equal value at a higher index.
+#[inline]
+fn weaker(a: (f32, u32), b: (f32, u32)) -> bool {
+    a.0 < b.0 || (a.0 == b.0 && a.1 > b.1)
+}
+
+fn sift_up(h: &mut [(f32, u32)], mut i: usize) {
+    while i > 0 {
+        let parent = (i - 1) / 2;
+        if weaker(h[i], h[parent]) {
+            h.swap(i, parent);
+            i = parent;
+        } else {
+            break;
         }
     }
-    (pos, top[pos].0)
+}
+
+fn sift_down(h: &mut [(f32, u32)], mut i: usize) {
+    loop {
+        let (l, r) = (2 * i + 1, 2 * i + 2);
+        let mut m = i;
+        if l < h.len() && weaker(h[l], h[m]) {
+            m = l;
+        }
+        if r < h.len() && weaker(h[r], h[m]) {
+            m = r;
+        }
+        if m == i {
+            break;
+        }
+        h.swap(i, m);
+        i = m;
+    }
 }
 
 /// Iteratively reweighted least squares on the inliers of `t`.
