@@ -180,7 +180,9 @@ pub fn top_k(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) {
     let tail = chunks.remainder();
     for (c, chunk) in chunks.enumerate() {
         let m = chunk.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
-        if m <= 0.0 || (top.len() == k && m < top[0].0) {
+        // `m == min` cannot replace either: indices only grow, and ties go to the lower index.
+        // (Seeds' rows hold many exact 1.0s, so this case is common.)
+        if m <= 0.0 || (top.len() == k && m <= top[0].0) {
             continue;
         }
         for (o, &v) in chunk.iter().enumerate() {
