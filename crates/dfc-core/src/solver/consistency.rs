@@ -158,40 +158,46 @@ pub fn top_k(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) {
         return;
     }
     // `top` is a binary min-heap under `weaker` (the entry to evict first at the root), so a
-    // replacement costs O(log k) instead of a scan of the buffer.
-    let consider = |j: usize, v: f32, top: &mut Vec<(f32, u32)>| {
-        if v <= 0.0 {
-            return;
-        }
-        let e = (v, j as u32);
-        if top.len() < k {
-            top.push(e);
-            let last = top.len() - 1;
-            sift_up(top, last);
-        } else if weaker(top[0], e) {
-            top[0] = e;
-            sift_down(top, 0);
-        }
-    };
-    // Chunks of 8 are first tested as a whole (a branch-free max): once the heap is full, most
-    // chunks hold nothing above its minimum and are skipped without a mispredicted branch each.
+    // replacement costs O(log k). `floor` is the value a candidate must exceed: 0 until the heap
+    // is full, then its minimum (an equal value cannot replace it: indices only grow, and ties go
+    // to the lower index; seeds' rows hold many exact 1.0s, so this matters).
+    let mut floor = 0.0f32;
+    // Chunks of 8 are first tested as a whole (a branch-free max), so most are skipped without a
+    // mispredicted branch per entry.
     const W: usize = 8;
     let chunks = row.chunks_exact(W);
     let tail = chunks.remainder();
     for (c, chunk) in chunks.enumerate() {
         let m = chunk.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
-        // `m == min` cannot replace either: indices only grow, and ties go to the lower index.
-        // (Seeds' rows hold many exact 1.0s, so this case is common.)
-        if m <= 0.0 || (top.len() == k && m <= top[0].0) {
+        if m <= floor {
             continue;
         }
         for (o, &v) in chunk.iter().enumerate() {
-            consider(c * W + o, v, top);
+            if v > floor {
+                floor = offer(top, k, (v, (c * W + o) as u32));
+            }
         }
     }
     let base = row.len() - tail.len();
     for (o, &v) in tail.iter().enumerate() {
-        consider(base + o, v, top);
+        if v > floor {
+            floor = offer(top, k, (v, (base + o) as u32));
+        }
+    }
+}
+
+/// Adds `e` to the heap (replacing the root when full); returns the new floor.
+#[inline]
+fn offer(top: &mut Vec<(f32, u32)>, k: usize, e: (f32, u32)) -> f32 {
+    if top.len() < k {
+        top.push(e);
+        let last = top.len() - 1;
+        sift_up(top, last);
+        if top.len() < k { 0.0 } else { top[0].0 }
+    } else {
+        top[0] = e;
+        sift_down(top, 0);
+        top[0].0
     }
 }
 
