@@ -95,19 +95,9 @@ pub fn solve(c: &Correspondences, p: &ConsistencyParams) -> Option<SolverResult>
                 if top.len() < 2 {
                     return None;
                 }
-                let mut local: Vec<u32> = Vec::with_capacity(top.len() + 1);
-                local.push(s);
-                local.extend(top.iter().map(|&(_, j)| j));
-                local[1..].sort_unstable();
+                let local = local_set(s, top);
                 let m = local.len();
-                let mut mat = vec![0.0f32; m * m];
-                for a in 0..m {
-                    for b in (a + 1)..m {
-                        let v = soa.pair(local[a] as usize, local[b] as usize, inv_sigma2);
-                        mat[a * m + b] = v;
-                        mat[b * m + a] = v;
-                    }
-                }
+                let mat = symmetric_matrix(&local, |a, b| soa.pair(a as usize, b as usize, inv_sigma2));
                 let w = principal_vector(&mat, m, p.power_iterations);
                 let t = weighted_procrustes(&c.source, &c.target, &local, &w)?;
                 let (count, score) = soa.count_inliers(&t.to_f32(), tau2);
@@ -137,17 +127,29 @@ pub fn solve(c: &Correspondences, p: &ConsistencyParams) -> Option<SolverResult>
     })
 }
 
-/// The reweighted refinement of [`solve`], for the other solvers that share it.
+/// A seed's local set: the seed, then its neighbours in ascending index.
 #[must_use]
-pub fn refine_public(
-    c: &Correspondences,
-    soa: &SoaCorrespondences,
-    t: Transform,
-    count: usize,
-    score: f64,
-    p: &ConsistencyParams,
-) -> (Transform, usize, f64) {
-    refine(c, soa, t, count, score, p)
+pub(crate) fn local_set(seed: u32, neighbours: &[(f32, u32)]) -> Vec<u32> {
+    let mut local: Vec<u32> = Vec::with_capacity(neighbours.len() + 1);
+    local.push(seed);
+    local.extend(neighbours.iter().map(|&(_, j)| j));
+    local[1..].sort_unstable();
+    local
+}
+
+/// The symmetric `m x m` matrix (row-major, zero diagonal) with entries `f(local[a], local[b])`.
+#[must_use]
+pub(crate) fn symmetric_matrix(local: &[u32], f: impl Fn(u32, u32) -> f32) -> Vec<f32> {
+    let m = local.len();
+    let mut mat = vec![0.0f32; m * m];
+    for a in 0..m {
+        for b in (a + 1)..m {
+            let v = f(local[a], local[b]);
+            mat[a * m + b] = v;
+            mat[b * m + a] = v;
+        }
+    }
+    mat
 }
 
 /// The `k` largest positive entries of `row` as `(value, index)`, unordered; among equal values
@@ -238,7 +240,7 @@ fn sift_down(h: &mut [(f32, u32)], mut i: usize) {
 }
 
 /// Iteratively reweighted least squares on the inliers of `t`.
-fn refine(
+pub(crate) fn refine(
     c: &Correspondences,
     soa: &SoaCorrespondences,
     mut t: Transform,

@@ -16,7 +16,7 @@ use rayon::prelude::*;
 
 use super::SolverResult;
 use super::compatibility::{SoaCorrespondences, dot_lanes};
-use super::consistency::{principal_vector, top_k};
+use super::consistency::{local_set, principal_vector, symmetric_matrix, top_k};
 use super::svd::weighted_procrustes;
 use super::verify::inlier_mask;
 use crate::cloud::Correspondences;
@@ -127,20 +127,12 @@ pub fn solve_traced(
                 }
                 sim[s as usize] = 0.0;
                 top_k(sim, k, top);
-                let mut local: Vec<u32> = Vec::with_capacity(top.len() + 1);
-                local.push(s);
-                local.extend(top.iter().map(|&(_, j)| j));
-                local[1..].sort_unstable();
+                let local = local_set(s, top);
                 let m = local.len();
-                let mut mat = vec![0.0f32; m * m];
-                for a in 0..m {
-                    for b in (a + 1)..m {
-                        let d2 = 2.0 - 2.0 * dot_lanes(row(local[a] as usize), row(local[b] as usize));
-                        let e = (1.0 - d2 * inv_sigma2).max(0.0);
-                        mat[a * m + b] = e;
-                        mat[b * m + a] = e;
-                    }
-                }
+                let mat = symmetric_matrix(&local, |a, b| {
+                    let d2 = 2.0 - 2.0 * dot_lanes(row(a as usize), row(b as usize));
+                    (1.0 - d2 * inv_sigma2).max(0.0)
+                });
                 let w = match p.weighting {
                     Weighting::Power => principal_vector(&mat, m, p.power_iterations),
                     Weighting::Eigenvector => top_eigenvector(&mat, m),
@@ -177,7 +169,7 @@ pub fn solve_traced(
         refine_iterations: p.refine_iterations,
     };
     let (t, count, _) =
-        super::consistency::refine_public(c, &soa, winner, per_seed[best].3, per_seed[best].4, &params);
+        super::consistency::refine(c, &soa, winner, per_seed[best].3, per_seed[best].4, &params);
     let result = SolverResult {
         target_from_source: t,
         num_inliers: count,
