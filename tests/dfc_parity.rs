@@ -71,3 +71,49 @@ fn rust_and_onnx_match_the_pytorch_reference() {
     println!("winner: max diff {wd:.2e}");
     assert!(wd < 1e-5);
 }
+
+/// The Rust-built 6-D graph against the PyTorch one, and the `knn_index` model fed with it.
+#[test]
+fn rust_graph_matches_and_feeds_the_knn_input_model() {
+    let g = dfc_tests::read_npz(&dfc_tests::models("golden/dfc_parity_n500.npz"));
+    let (_, corr) = &g["corr"];
+    let tau = g["tau"].1[0];
+    let rows: Vec<[f32; 6]> = corr
+        .chunks_exact(6)
+        .map(|r| r.iter().map(|&v| v as f32).collect::<Vec<_>>().try_into().unwrap())
+        .collect();
+    let graph = dfc_core::model::graph::knn_graph(&rows, 16).unwrap();
+    let want: Vec<i64> = g["knn_index"].1.iter().map(|&v| v as i64).collect();
+    // Rows may differ only where 6-D distances nearly tie (rounding of the in-graph expansion);
+    // as sets, the first 8 and all 16 (the two cuts the network sees) must agree almost always.
+    let mut differing = 0;
+    for i in 0..rows.len() {
+        let set = |v: &[i64]| {
+            let mut s = v.to_vec();
+            s.sort_unstable();
+            s
+        };
+        let (a, b) = (&graph[i * 16..(i + 1) * 16], &want[i * 16..(i + 1) * 16]);
+        if set(&a[..8]) != set(&b[..8]) || set(a) != set(b) {
+            differing += 1;
+        }
+        assert_eq!(a[0], i as i64);
+    }
+    println!("graph rows differing from PyTorch's at a cut: {differing} / {}", rows.len());
+    assert!(differing <= 5, "{differing} rows differ");
+
+    let lib = find_onnxruntime(None).expect("run scripts/fetch_onnxruntime.sh first");
+    let model = OnnxModel::load(&dfc_tests::models("golden/parity_model_knn_input.onnx"), &lib, 1).unwrap();
+    assert_eq!(model.graph_k(), Some(16));
+    let out = model.run(&rows, tau as f32).unwrap();
+    let worst = out
+        .confidence
+        .iter()
+        .zip(&g["confidence"].1)
+        .enumerate()
+        .filter(|(i, _)| graph[i * 16..(i + 1) * 16] == want[i * 16..(i + 1) * 16])
+        .map(|(_, (x, y))| (f64::from(*x) - y).abs())
+        .fold(0.0, f64::max);
+    println!("knn_index model with the Rust graph vs PyTorch: confidence {worst:.2e}");
+    assert!(worst < 1e-4);
+}

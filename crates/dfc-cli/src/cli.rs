@@ -74,6 +74,14 @@ pub struct PipelineArgs {
     /// Seed of every random choice.
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Method dfc: the ONNX model (default: the shipped dfc_indoor.onnx, or dfc_outdoor.onnx
+    /// when tau >= 0.3 m).
+    #[arg(long, value_name = "FILE.onnx")]
+    pub model: Option<PathBuf>,
+    /// Method dfc: the ONNX Runtime library, a file or a folder (default: searched: ORT_DYLIB_PATH,
+    /// next to the executable, third_party/onnxruntime, the onnxruntime Python package).
+    #[arg(long, value_name = "PATH")]
+    pub onnxruntime: Option<PathBuf>,
 }
 
 /// `dfc register`.
@@ -83,7 +91,9 @@ pub struct RegisterArgs {
     pub source: PathBuf,
     /// The fixed cloud.
     pub target: PathBuf,
-    /// Solver: geometric (learning-free consistency) or ransac.
+    /// Solver: dfc (the trained network + deep feature matching), geometric (learning-free
+    /// consistency) or ransac. Default: dfc when a model and the ONNX Runtime library are found
+    /// (and no --config file names a method), otherwise geometric.
     #[arg(long, value_name = "NAME")]
     pub method: Option<String>,
     /// Write the source, moved into the target frame, to this PLY file.
@@ -109,7 +119,7 @@ pub struct EvalArgs {
     /// Folder of the cloud_bin_*.ply fragments of a gt.log (default: beside it).
     #[arg(long, value_name = "DIR")]
     pub fragments: Option<PathBuf>,
-    /// Comma-separated solvers to compare in one run.
+    /// Comma-separated solvers to compare in one run (geometric, ransac, dfc).
     #[arg(long, value_name = "A,B", default_value = "geometric", value_delimiter = ',')]
     pub methods: Vec<String>,
     /// Only pairs whose dataset label is in this comma-separated list.
@@ -131,9 +141,12 @@ pub struct SolveArgs {
     /// Inlier threshold tau, metres (10 cm for indoor scans, 60 cm for outdoor ones).
     #[arg(long, value_name = "METRES")]
     pub inlier_threshold_m: f64,
-    /// Solver: geometric (learning-free consistency) or ransac.
+    /// Solver: geometric (learning-free consistency, the default), ransac or dfc.
     #[arg(long, value_name = "NAME")]
     pub method: Option<String>,
+    /// The ONNX model for method dfc (default: the shipped one for the inlier threshold).
+    #[arg(long, value_name = "FILE.onnx")]
+    pub model: Option<PathBuf>,
     /// Ground truth `target_from_source` (16 numbers, row-major): print RE and TE against it.
     #[arg(long, value_name = "FILE")]
     pub gt: Option<PathBuf>,

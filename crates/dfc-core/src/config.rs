@@ -28,6 +28,8 @@ pub struct Config {
     pub verify: VerifyConfig,
     /// ICP refinement.
     pub refine: RefineConfig,
+    /// The DFC network (method `dfc` only).
+    pub model: ModelConfig,
 }
 
 /// Downsampling settings.
@@ -102,6 +104,9 @@ pub enum Method {
     Geometric,
     /// RANSAC on correspondences.
     Ransac,
+    /// Deep feature consistency: the trained network's confidences and features, then deep
+    /// feature matching (needs a model and the ONNX Runtime library, see [`ModelConfig`]).
+    Dfc,
 }
 
 impl Method {
@@ -111,6 +116,7 @@ impl Method {
         match self {
             Self::Geometric => "geometric",
             Self::Ransac => "ransac",
+            Self::Dfc => "dfc",
         }
     }
 }
@@ -122,10 +128,10 @@ impl std::str::FromStr for Method {
         match s {
             "geometric" => Ok(Self::Geometric),
             "ransac" => Ok(Self::Ransac),
-            "dfc" => Err(Error::Config(
-                "method `dfc` needs the trained network, which this build does not have yet; use `geometric` or `ransac`".into(),
-            )),
-            other => Err(Error::Config(format!("unknown method `{other}` (expected `geometric` or `ransac`)"))),
+            "dfc" => Ok(Self::Dfc),
+            other => Err(Error::Config(format!(
+                "unknown method `{other}` (expected `geometric`, `ransac` or `dfc`)"
+            ))),
         }
     }
 }
@@ -222,6 +228,38 @@ impl Default for RefineConfig {
     }
 }
 
+/// The DFC network and how deep feature matching uses it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ModelConfig {
+    /// The ONNX model file. `None` (default): the shipped model for the data, `dfc_indoor.onnx`
+    /// when the inlier threshold is under 0.3 m and `dfc_outdoor.onnx` otherwise, looked for in
+    /// `DFC_MODEL_DIR`, next to the executable (and its `models/` folder), the repository's
+    /// `models/`, and the Python package's `models/`.
+    pub path: Option<std::path::PathBuf>,
+    /// The ONNX Runtime shared library (a file or a folder). `None` (default): searched (see
+    /// [`crate::model::find_onnxruntime`]).
+    pub onnxruntime_path: Option<std::path::PathBuf>,
+    /// ONNX Runtime intra-op threads; 0 (default): all cores.
+    pub threads: usize,
+    /// How each seed's consistency matrix becomes weights. Default power iteration.
+    pub weighting: crate::solver::dfm::Weighting,
+    /// Feature-consistency scale sigma on unit features (`e = max(0, 1 - d^2 / sigma^2)`). Default 1.
+    pub feature_sigma: f64,
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        Self {
+            path: None,
+            onnxruntime_path: None,
+            threads: 0,
+            weighting: crate::solver::dfm::Weighting::Power,
+            feature_sigma: 1.0,
+        }
+    }
+}
+
 /// Names of the built-in presets.
 pub const PRESETS: [&str; 3] = ["indoor", "outdoor", "object"];
 
@@ -295,6 +333,7 @@ impl Config {
         positive("features.normal_radius_voxels", self.features.normal_radius_voxels)?;
         positive("features.fpfh_radius_voxels", self.features.fpfh_radius_voxels)?;
         positive("solver.sigma_tau", self.solver.sigma_tau)?;
+        positive("model.feature_sigma", self.model.feature_sigma)?;
         positive(
             "refine.max_correspondence_distance_voxels",
             self.refine.max_correspondence_distance_voxels,

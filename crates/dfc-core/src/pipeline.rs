@@ -1,6 +1,7 @@
 //! The whole registration pipeline, in order, and its result. This is the only module that knows
 //! the order of the stages.
 
+use std::sync::Arc;
 use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
@@ -12,9 +13,11 @@ use crate::features::compute_fpfh;
 use crate::geometry::voxel::count_voxels;
 use crate::geometry::{Transform, estimate_normals, voxel_down};
 use crate::matching::{MatchOptions, PointIndex, match_features};
+use crate::model::Network;
 use crate::refine::{IcpParams, icp};
 use crate::solver::SolverResult;
 use crate::solver::consistency::{self, ConsistencyParams};
+use crate::solver::dfm::{self, DfmParams};
 use crate::solver::ransac::{self, RansacParams};
 use crate::solver::verify::{degeneracy, principal_spreads};
 
@@ -29,7 +32,9 @@ pub struct Timings {
     pub features_ms: f64,
     /// Descriptor matching.
     pub matching_ms: f64,
-    /// The robust solver, verification included.
+    /// The DFC network's forward pass (method `dfc` only; 0 otherwise).
+    pub network_ms: f64,
+    /// The robust solver, verification included (the network excluded).
     pub solver_ms: f64,
     /// ICP.
     pub refine_ms: f64,
@@ -89,6 +94,7 @@ pub struct Registration {
 #[derive(Debug, Clone)]
 pub struct Registrar {
     config: Config,
+    network: Option<Arc<Network>>,
 }
 
 fn ms(since: Instant) -> f64 {
@@ -104,16 +110,22 @@ pub struct SolveOutcome {
     pub verified: bool,
     /// Why it did not.
     pub reason: Option<String>,
+    /// Time of the network's forward pass, milliseconds (0 unless the method is `dfc`).
+    pub network_ms: f64,
 }
 
 impl Registrar {
-    /// A registrar for `config`.
+    /// A registrar for `config`. With method `dfc` this finds the ONNX Runtime library (and
+    /// checks an explicit model file); the model itself is loaded on first use.
     ///
     /// # Errors
-    /// [`Error::Config`] if a value is out of range.
+    /// [`Error::Config`] if a value is out of range or method `dfc` finds no runtime library;
+    /// [`Error::Io`] for a missing `model.path`.
     pub fn new(config: Config) -> Result<Self> {
         config.validate()?;
-        Ok(Self { config })
+        let network =
+            if config.solver.method == Method::Dfc { Some(Arc::new(Network::new(&config.model)?)) } else { None };
+        Ok(Self { config, network })
     }
 
     /// The configuration.
@@ -229,8 +241,9 @@ impl Registrar {
         timings.matching_ms = ms(t);
 
         let t = Instant::now();
-        let mut outcome = self.solve_correspondences(&corr, tau);
-        timings.solver_ms = ms(t);
+        let mut outcome = self.solve_correspondences(&corr, tau)?;
+        timings.network_ms = outcome.network_ms;
+        timings.solver_ms = ms(t) - outcome.network_ms;
         // Geometry that cannot determine a pose makes any answer unreliable.
         for (name, c) in [("source", &src), ("target", &tgt)] {
             if let Some(why) = degeneracy(&c.points, 0.5 * voxel) {
@@ -287,9 +300,12 @@ impl Registrar {
 
     /// Runs the configured solver and verification on given correspondences, with inlier
     /// threshold `tau_m` metres (for callers that bring their own correspondences).
-    #[must_use]
-    pub fn solve_correspondences(&self, corr: &Correspondences, tau_m: f64) -> SolveOutcome {
+    ///
+    /// # Errors
+    /// Method `dfc` only: the model cannot be found, loaded or run.
+    pub fn solve_correspondences(&self, corr: &Correspondences, tau_m: f64) -> Result<SolveOutcome> {
         let s = &self.config.solver;
+        let mut network_ms = 0.0;
         let result = match s.method {
             Method::Geometric => consistency::solve(
                 corr,
@@ -313,10 +329,52 @@ impl Registrar {
                     seed: self.config.seed,
                 },
             ),
+            Method::Dfc => {
+                let network = self.network.as_ref().ok_or_else(|| {
+                    Error::Config("method `dfc` without a network (build the Registrar with Registrar::new)".into())
+                })?;
+                // The network needs a graph of 16 neighbours; fewer correspondences cannot be solved.
+                if corr.len() < 16 {
+                    None
+                } else {
+                    let t = Instant::now();
+                    let model = network.model(tau_m)?;
+                    let rows: Vec<[f32; 6]> = corr
+                        .source
+                        .iter()
+                        .zip(&corr.target)
+                        .map(|(a, b)| [a[0], a[1], a[2], b[0], b[1], b[2]])
+                        .collect();
+                    let out = model.run(&rows, tau_m as f32)?;
+                    network_ms = ms(t);
+                    dfm::solve(
+                        corr,
+                        &out.features,
+                        crate::model::onnx::FEATURE_DIM,
+                        &out.confidence,
+                        &DfmParams {
+                            num_seeds: s.num_seeds,
+                            k: s.k,
+                            sigma: self.config.model.feature_sigma as f32,
+                            inlier_threshold_m: tau_m,
+                            power_iterations: s.power_iterations,
+                            weighting: self.config.model.weighting,
+                            refine_iterations: s.refine_iterations,
+                        },
+                    )
+                }
+            }
         };
         let min_inliers = self.config.verify.min_inliers;
         let (verified, reason) = match &result {
-            None => (false, Some(format!("only {} correspondences; at least 3 are needed", corr.len()))),
+            None => (
+                false,
+                Some(format!(
+                    "only {} correspondences; at least {} are needed",
+                    corr.len(),
+                    if s.method == Method::Dfc { 16 } else { 3 }
+                )),
+            ),
             Some(r) if r.num_inliers < min_inliers => (
                 false,
                 Some(format!(
@@ -341,7 +399,7 @@ impl Registrar {
                 }
             }
         };
-        SolveOutcome { result, verified, reason }
+        Ok(SolveOutcome { result, verified, reason, network_ms })
     }
 }
 

@@ -83,7 +83,7 @@ fn register_corr(
     let r = py.detach(|| -> dfc_core::Result<Registration> {
         let t0 = Instant::now();
         let corr = Correspondences::from_points(source, target)?;
-        let outcome = registrar.solve_correspondences(&corr, tau);
+        let outcome = registrar.solve_correspondences(&corr, tau)?;
         let solver_ms = t0.elapsed().as_secs_f64() * 1e3;
         let n = corr.len();
         let (t, num_inliers, inlier_mask, num_hypotheses) =
@@ -110,7 +110,12 @@ fn register_corr(
             num_hypotheses,
             inlier_mask,
             correspondences: corr,
-            timings: Timings { solver_ms, total_ms: solver_ms, ..Timings::default() },
+            timings: Timings {
+                network_ms: outcome.network_ms,
+                solver_ms: solver_ms - outcome.network_ms,
+                total_ms: solver_ms,
+                ..Timings::default()
+            },
         })
     });
     Ok(PyRegistration { inner: r.map_err(|e| to_py(e, Context::Data))? })

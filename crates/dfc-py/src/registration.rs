@@ -32,6 +32,7 @@ fn timings_dict<'py>(py: Python<'py>, t: &Timings) -> PyResult<Bound<'py, PyDict
         ("normals_ms", t.normals_ms),
         ("features_ms", t.features_ms),
         ("matching_ms", t.matching_ms),
+        ("network_ms", t.network_ms),
         ("solver_ms", t.solver_ms),
         ("refine_ms", t.refine_ms),
         ("total_ms", t.total_ms),
@@ -102,6 +103,7 @@ impl PyRegistration {
         let method = match method.as_str() {
             "geometric" => Method::Geometric,
             "ransac" => Method::Ransac,
+            "dfc" => Method::Dfc,
             other => {
                 return Err(PyValueError::new_err(format!("Registration state: unknown method `{other}`")));
             }
@@ -112,6 +114,7 @@ impl PyRegistration {
             normals_ms: get(&t, "normals_ms")?,
             features_ms: get(&t, "features_ms")?,
             matching_ms: get(&t, "matching_ms")?,
+            network_ms: get(&t, "network_ms")?,
             solver_ms: get(&t, "solver_ms")?,
             refine_ms: get(&t, "refine_ms")?,
             total_ms: get(&t, "total_ms")?,

@@ -42,6 +42,10 @@ class NetConfig:
     stride_axis: str = "neighbour"
     #: Output feature width.
     feature_dim: int = 256
+    #: Edge embedding: "paper" (m_i, m_j - m_i), 12 channels; "length" adds a 13th, the
+    #: rotation-invariant length difference | |x_j - x_i| - |y_j - y_i| | (in tau units);
+    #: "pointnet" drops the graph (each correspondence alone: 6 channels, K = 1).
+    edge: str = "paper"
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -67,14 +71,22 @@ def knn_graph(m: torch.Tensor, k: int) -> torch.Tensor:
     return torch.topk(score, k, dim=-1, largest=True, sorted=True).indices
 
 
-def edge_features(m: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
-    """(m_i, m_j - m_i) for every edge: [B, N, C], [B, N, K] -> [B, 2C, N, K]."""
+def edge_features(m: torch.Tensor, idx: torch.Tensor, length: bool = False) -> torch.Tensor:
+    """(m_i, m_j - m_i) for every edge: [B, N, C], [B, N, K] -> [B, 2C, N, K]; with `length`, a
+    last channel | |dx| - |dy| | (dx, dy: the first and second halves of m_j - m_i)."""
     b, n, c = m.shape
     k = idx.shape[-1]
     flat = idx.reshape(b, n * k, 1).expand(b, n * k, c)
     nb = torch.gather(m, 1, flat).reshape(b, n, k, c)
     centre = m.unsqueeze(2).expand(b, n, k, c)
-    e = torch.cat([centre, nb - centre], dim=-1)  # [B, N, K, 2C]
+    d = nb - centre
+    parts = [centre, d]
+    if length:
+        h = c // 2
+        dx = (d[..., :h] * d[..., :h]).sum(dim=-1, keepdim=True).clamp_min(1e-12).sqrt()
+        dy = (d[..., h:] * d[..., h:]).sum(dim=-1, keepdim=True).clamp_min(1e-12).sqrt()
+        parts.append((dx - dy).abs())
+    e = torch.cat(parts, dim=-1)  # [B, N, K, 2C (+1)]
     return e.permute(0, 3, 1, 2)
 
 
@@ -96,8 +108,10 @@ class DfcNet(nn.Module):
             raise ValueError(f"k must be even and >= 2, got {self.cfg.k}")
         if self.cfg.stride_axis not in ("neighbour", "point"):
             raise ValueError(f"stride_axis must be 'neighbour' or 'point', got {self.cfg.stride_axis!r}")
+        if self.cfg.edge not in ("paper", "length", "pointnet"):
+            raise ValueError(f"edge must be 'paper', 'length' or 'pointnet', got {self.cfg.edge!r}")
         conv = _conv2d if self.cfg.stride_axis == "neighbour" else _conv1d
-        self.edge = _conv2d(12, 64)
+        self.edge = _conv2d({"paper": 12, "length": 13, "pointnet": 6}[self.cfg.edge], 64)
         self.scale1 = nn.Sequential(conv(64, 64), conv(64, 64))
         self.scale2 = nn.Sequential(conv(64, 64), conv(64, 64))
         self.scale3 = nn.Sequential(conv(64, 128), conv(128, 128))
@@ -112,8 +126,15 @@ class DfcNet(nn.Module):
         """corr [B, N, 6] metres, tau_m [B] or [1] metres -> (features [B, N, 256] unit rows,
         confidence [B, N] in (0, 1), logits [B, N])."""
         m = normalise_pair(corr, tau_m)
+        if self.cfg.edge == "pointnet":
+            e = self.edge(m.transpose(1, 2).unsqueeze(3))  # [B, 64, N, 1]: no graph
+            s1 = self.scale1(e)
+            s2 = self.scale2(s1)
+            s3 = self.scale3(s2)
+            merged = torch.cat([s1, s2, s3], dim=1).squeeze(3)
+            return self._heads(merged)
         idx = knn_graph(m, self.cfg.k) if knn_index is None else knn_index
-        e = self.edge(edge_features(m, idx))  # [B, 64, N, K]
+        e = self.edge(edge_features(m, idx, self.cfg.edge == "length"))  # [B, 64, N, K]
         if self.cfg.stride_axis == "neighbour":
             s1 = self.scale1(e)
             s2 = self.scale2(s1)
@@ -126,6 +147,9 @@ class DfcNet(nn.Module):
             s3 = self.scale3(s2[:, :, ::2])  # stride 2 over the correspondence axis
             up = s3.repeat_interleave(2, dim=2)[:, :, : g.shape[2]]
             merged = torch.cat([s1, s2, up], dim=1)
+        return self._heads(merged)
+
+    def _heads(self, merged: torch.Tensor):
         f = self.merge(merged)  # [B, 256, N]
         logits = self.head(f).squeeze(1)  # [B, N]
         feats = f.transpose(1, 2)

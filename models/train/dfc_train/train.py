@@ -71,6 +71,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--k", type=int, default=16, help="neighbours of the 6-D kNN graph")
     ap.add_argument("--stride-axis", default="neighbour", choices=["neighbour", "point"])
+    ap.add_argument("--edge", default="paper", choices=["paper", "length", "pointnet"],
+                    help="edge embedding (see network.NetConfig.edge)")
+    ap.add_argument("--init", default="", help="start from this checkpoint's weights (fine-tuning; a new run)")
     ap.add_argument("--weights", default="power", choices=["power", "eigh"])
     ap.add_argument("--no-augment", action="store_true")
     ap.add_argument("--max-corr", type=int, default=0,
@@ -86,7 +89,11 @@ def main(argv: list[str] | None = None) -> None:
     files = list_pairs(a.data)
     pairs = [load_pair(f) for f in files]
     set_seeds(a.seed)
-    net = DfcNet(NetConfig(k=a.k, stride_axis=a.stride_axis))
+    net = DfcNet(NetConfig(k=a.k, stride_axis=a.stride_axis, edge=a.edge))
+    if a.init:
+        ck = torch.load(a.init, map_location="cpu", weights_only=False)
+        net = DfcNet(NetConfig(**ck["net_config"]))
+        net.load_state_dict(ck["model"])
     opt = torch.optim.Adam(net.parameters(), lr=a.lr)
     dfm_params = DfmParams(weights=a.weights)
     rng = np.random.default_rng(a.seed)

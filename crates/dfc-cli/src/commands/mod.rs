@@ -68,6 +68,12 @@ pub fn build_config(cli: &Cli, p: &PipelineArgs) -> Result<Config> {
     if let Some(s) = p.seed {
         config.seed = s;
     }
+    if let Some(m) = &p.model {
+        config.model.path = Some(m.clone());
+    }
+    if let Some(l) = &p.onnxruntime {
+        config.model.onnxruntime_path = Some(l.clone());
+    }
     config.validate()?;
     Ok(config)
 }

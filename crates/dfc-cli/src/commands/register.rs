@@ -38,6 +38,8 @@ pub fn run(cli: &Cli, args: &RegisterArgs) -> Result<u8> {
     let mut config = super::build_config(cli, &args.pipeline)?;
     if let Some(m) = &args.method {
         config.solver.method = super::parse_method(m)?;
+    } else if cli.config.is_none() && dfc_core::model::dfc_available(&config.model) {
+        config.solver.method = dfc_core::config::Method::Dfc;
     }
     let gt = args.gt.as_deref().map(read_gt).transpose()?;
     let registrar = Registrar::new(config)?;
@@ -99,13 +101,14 @@ pub fn run(cli: &Cli, args: &RegisterArgs) -> Result<u8> {
         );
         let tm = &r.timings;
         println!(
-            "time {:.0} ms (load {:.0}, downsample {:.0}, normals {:.0}, features {:.0}, matching {:.0}, solver {:.1}, refine {:.0}); {} + {} points after downsampling",
+            "time {:.0} ms (load {:.0}, downsample {:.0}, normals {:.0}, features {:.0}, matching {:.0}, {}solver {:.1}, refine {:.0}); {} + {} points after downsampling",
             tm.total_ms,
             load_ms,
             tm.downsample_ms,
             tm.normals_ms,
             tm.features_ms,
             tm.matching_ms,
+            if tm.network_ms > 0.0 { format!("network {:.0}, ", tm.network_ms) } else { String::new() },
             tm.solver_ms,
             tm.refine_ms,
             r.num_source_points,

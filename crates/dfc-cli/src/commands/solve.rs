@@ -18,6 +18,8 @@ pub fn run(cli: &Cli, args: &SolveArgs) -> Result<u8> {
         inlier_threshold_m: Some(args.inlier_threshold_m),
         no_refine: true,
         seed: args.seed,
+        model: args.model.clone(),
+        onnxruntime: None,
     };
     let mut config = super::build_config(cli, &pipeline)?;
     if let Some(m) = &args.method {
@@ -29,13 +31,21 @@ pub fn run(cli: &Cli, args: &SolveArgs) -> Result<u8> {
     let corr = dfc_core::io::correspondences::read_correspondences(&args.correspondences)?;
     let load_ms = t.elapsed().as_secs_f64() * 1e3;
     let t = Instant::now();
-    let outcome = registrar.solve_correspondences(&corr, args.inlier_threshold_m);
+    let outcome = registrar
+        .solve_correspondences(&corr, args.inlier_threshold_m)
+        .with_context(|| format!("cannot solve {}", args.correspondences.display()))?;
     let solver_ms = t.elapsed().as_secs_f64() * 1e3;
     let (transform, num_inliers) = outcome
         .result
         .as_ref()
         .map(|r| (r.target_from_source, r.num_inliers))
-        .with_context(|| format!("fewer than 3 correspondences in {}", args.correspondences.display()))?;
+        .with_context(|| {
+            format!(
+                "too few correspondences in {}: {}",
+                args.correspondences.display(),
+                outcome.reason.as_deref().unwrap_or("")
+            )
+        })?;
     let err = gt.map(|g| pose_error(&transform, &g));
     let n = corr.len();
     if cli.json {

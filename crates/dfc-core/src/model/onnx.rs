@@ -41,6 +41,8 @@ fn runtime(library: &Path) -> Result<&'static ort::environment::Environment> {
 pub struct OnnxModel {
     session: Mutex<Session>,
     path: PathBuf,
+    /// `k` of the `knn_index [1, N, k]` input, for models that take the graph from outside.
+    graph_k: Option<usize>,
 }
 
 impl std::fmt::Debug for OnnxModel {
@@ -69,7 +71,26 @@ impl OnnxModel {
             .and_then(|b| b.with_intra_threads(threads.max(1)).map_err(Into::into))
             .and_then(|mut b| b.commit_from_file(model))
             .map_err(|e| model_error(model, e))?;
-        Ok(Self { session: Mutex::new(session), path: model.to_path_buf() })
+        let graph_k = match session.inputs().iter().find(|i| i.name() == "knn_index") {
+            None => None,
+            Some(input) => {
+                let k = match input.dtype() {
+                    ort::value::ValueType::Tensor { shape, .. } => shape.get(2).copied(),
+                    _ => None,
+                };
+                Some(k.and_then(|k| usize::try_from(k).ok()).filter(|&k| k > 0).ok_or_else(|| {
+                    model_error(model, "input `knn_index` must have a fixed last dimension k")
+                })?)
+            }
+        };
+        Ok(Self { session: Mutex::new(session), path: model.to_path_buf(), graph_k })
+    }
+
+    /// `k` of the model's `knn_index` input (the graph is then built in Rust), `None` if the
+    /// model builds its graph itself.
+    #[must_use]
+    pub fn graph_k(&self) -> Option<usize> {
+        self.graph_k
     }
 
     /// Runs the network on N correspondences.
@@ -88,11 +109,23 @@ impl OnnxModel {
             .map_err(|e| model_error(&self.path, e))?;
         let tau = [tau_m];
         let tau = TensorRef::from_array_view(([1usize], &tau[..])).map_err(|e| model_error(&self.path, e))?;
+        let graph = match self.graph_k {
+            Some(k) => Some(super::graph::knn_graph(correspondences, k).ok_or_else(|| {
+                Error::InvalidInput(format!("the network needs at least {k} correspondences, got {n}"))
+            })?),
+            None => None,
+        };
         let mut session =
             self.session.lock().map_err(|_| model_error(&self.path, "a previous run panicked"))?;
-        let outputs = session
-            .run(ort::inputs!["correspondences" => input, "tau_m" => tau])
-            .map_err(|e| model_error(&self.path, e))?;
+        let outputs = match (&graph, self.graph_k) {
+            (Some(g), Some(k)) => {
+                let knn = TensorRef::from_array_view(([1usize, n, k], &g[..]))
+                    .map_err(|e| model_error(&self.path, e))?;
+                session.run(ort::inputs!["correspondences" => input, "tau_m" => tau, "knn_index" => knn])
+            }
+            _ => session.run(ort::inputs!["correspondences" => input, "tau_m" => tau]),
+        }
+        .map_err(|e| model_error(&self.path, e))?;
         let get = |name: &str, want: usize| -> Result<Vec<f32>> {
             let value = outputs
                 .get(name)
