@@ -41,6 +41,7 @@ fn rust_and_onnx_match_the_pytorch_reference() {
         power_iterations: 20,
         weighting: Weighting::Power,
         refine_iterations: 0,
+        nms_radius_m: 0.0,
     };
     let (_, trace) = solve_traced(&c, &out.features, 256, &out.confidence, &p).unwrap();
     let seeds: Vec<u32> = g["seeds"].1.iter().map(|&v| v as u32).collect();

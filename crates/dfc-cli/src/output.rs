@@ -19,6 +19,7 @@ pub fn timings_json(r: &Registration, load_ms: f64) -> Value {
         "normals": round(t.normals_ms),
         "features": round(t.features_ms),
         "matching": round(t.matching_ms),
+        "network": round(t.network_ms),
         "solver": round(t.solver_ms),
         "refine": round(t.refine_ms),
         "total": round(t.total_ms),

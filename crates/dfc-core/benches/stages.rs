@@ -129,7 +129,7 @@ fn stages(c: &mut Criterion) {
     let mut g = c.benchmark_group("pipeline");
     g.sample_size(10);
     g.throughput(Throughput::Elements((source.len() + target.len()) as u64));
-    for method in [Method::Geometric, Method::Ransac] {
+    for method in [Method::Geometric, Method::Ransac, Method::Dfc] {
         let mut config = Config::preset("indoor").unwrap();
         config.solver.method = method;
         let r = Registrar::new(config).unwrap();
@@ -197,5 +197,44 @@ fn solver_sweep(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, stages, solver_sweep);
+/// The DFC path at N = 5000 (the matcher's cap) on the demo pair's scale: the Rust 6-D graph, the
+/// shipped indoor model's ONNX forward (graph included), deep feature matching, and all of it.
+/// Needs the ONNX Runtime library (scripts/fetch_onnxruntime.sh).
+fn network(c: &mut Criterion) {
+    use dfc_core::model::{Network, graph::knn_graph};
+    use dfc_core::solver::dfm::{self, DfmParams, Weighting};
+    let corr = synthetic(5000, 0.05, 2);
+    let rows: Vec<[f32; 6]> =
+        corr.source.iter().zip(&corr.target).map(|(a, b)| [a[0], a[1], a[2], b[0], b[1], b[2]]).collect();
+    let mut config = Config::preset("indoor").unwrap();
+    config.solver.method = Method::Dfc;
+    let net = Network::new(&config.model).expect("the ONNX Runtime library (scripts/fetch_onnxruntime.sh)");
+    let model = net.model(0.1).expect("the shipped indoor model");
+    let mut g = c.benchmark_group("network");
+    g.sample_size(10);
+    g.throughput(Throughput::Elements(5000));
+    g.bench_function("knn_graph_6d_n5000", |b| b.iter(|| knn_graph(black_box(&rows), 16).unwrap()));
+    g.bench_function("forward_n5000", |b| b.iter(|| model.run(black_box(&rows), 0.1).unwrap()));
+    let out = model.run(&rows, 0.1).unwrap();
+    let p = DfmParams {
+        num_seeds: 200,
+        k: 40,
+        sigma: 1.0,
+        inlier_threshold_m: 0.1,
+        power_iterations: 20,
+        weighting: Weighting::Power,
+        refine_iterations: 20,
+        nms_radius_m: 0.0,
+    };
+    g.bench_function("dfm_n5000", |b| {
+        b.iter(|| dfm::solve(black_box(&corr), &out.features, 256, &out.confidence, &p))
+    });
+    let r = Registrar::new(config).unwrap();
+    g.bench_function("network_and_solver_n5000", |b| {
+        b.iter(|| r.solve_correspondences(black_box(&corr), 0.1).unwrap())
+    });
+    g.finish();
+}
+
+criterion_group!(benches, stages, solver_sweep, network);
 criterion_main!(benches);

@@ -246,6 +246,9 @@ pub struct ModelConfig {
     pub weighting: crate::solver::dfm::Weighting,
     /// Feature-consistency scale sigma on unit features (`e = max(0, 1 - d^2 / sigma^2)`). Default 1.
     pub feature_sigma: f64,
+    /// Spatial non-maximum suppression of the network's seeds, in units of the inlier threshold
+    /// (0: none, the paper's one-shot top-N_S). Default 0.
+    pub seed_nms_radius_tau: f64,
 }
 
 impl Default for ModelConfig {
@@ -256,6 +259,7 @@ impl Default for ModelConfig {
             threads: 0,
             weighting: crate::solver::dfm::Weighting::Power,
             feature_sigma: 1.0,
+            seed_nms_radius_tau: 0.0,
         }
     }
 }
@@ -340,6 +344,9 @@ impl Config {
         )?;
         if !(self.solver.nms_radius_tau.is_finite() && self.solver.nms_radius_tau >= 0.0) {
             return Err(Error::Config("`solver.nms_radius_tau` must be >= 0".into()));
+        }
+        if !(self.model.seed_nms_radius_tau.is_finite() && self.model.seed_nms_radius_tau >= 0.0) {
+            return Err(Error::Config("`model.seed_nms_radius_tau` must be >= 0".into()));
         }
         if !(0.0..1.0).contains(&self.solver.ransac_confidence) {
             return Err(Error::Config("`solver.ransac_confidence` must be in [0, 1)".into()));

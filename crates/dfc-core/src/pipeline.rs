@@ -337,8 +337,9 @@ impl Registrar {
                 if corr.len() < 16 {
                     None
                 } else {
-                    let t = Instant::now();
+                    // Loading (once per process) is not part of the network's time.
                     let model = network.model(tau_m)?;
+                    let t = Instant::now();
                     let rows: Vec<[f32; 6]> = corr
                         .source
                         .iter()
@@ -360,6 +361,7 @@ impl Registrar {
                             power_iterations: s.power_iterations,
                             weighting: self.config.model.weighting,
                             refine_iterations: s.refine_iterations,
+                            nms_radius_m: self.config.model.seed_nms_radius_tau * tau_m,
                         },
                     )
                 }

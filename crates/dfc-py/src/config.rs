@@ -8,7 +8,7 @@ use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple, PyT
 use serde_json::Value;
 
 use crate::convert::positive;
-use crate::error::{Context, DfcError, NO_MODEL, to_py};
+use crate::error::{Context, DfcError, to_py};
 
 /// A serde value as a Python object (floats stay bit-exact: no text in between).
 pub fn value_to_py<'py>(py: Python<'py>, v: &Value) -> PyResult<Bound<'py, PyAny>> {
@@ -83,36 +83,76 @@ pub fn py_to_value(obj: &Bound<'_, PyAny>, at: &str) -> PyResult<Value> {
     )))
 }
 
-/// Parses a method name: `geometric` or `ransac`; `dfc` needs the model this build lacks.
+/// Parses a method name: `geometric`, `ransac` or `dfc`.
 ///
 /// # Errors
-/// `DfcError` for `dfc`, `ValueError` for another name.
+/// `ValueError` for another name.
 pub fn parse_method(name: &str) -> PyResult<Method> {
     match name {
         "geometric" => Ok(Method::Geometric),
         "ransac" => Ok(Method::Ransac),
-        "dfc" => Err(DfcError::new_err(NO_MODEL)),
-        other => {
-            Err(PyValueError::new_err(format!("`method` must be 'geometric' or 'ransac', got '{other}'")))
-        }
+        "dfc" => Ok(Method::Dfc),
+        other => Err(PyValueError::new_err(format!(
+            "`method` must be 'geometric', 'ransac' or 'dfc', got '{other}'"
+        ))),
     }
 }
 
-/// Rejects `model=`: this build has no model support.
+/// Applies `model=` (a path to an ONNX model, or None for the shipped one): it implies method
+/// `dfc` unless another was asked for.
 ///
 /// # Errors
-/// `DfcError` unless `model` is None.
-pub fn check_model(model: Option<&Bound<'_, PyAny>>) -> PyResult<()> {
-    match model {
-        Some(m) if !m.is_none() => Err(DfcError::new_err(NO_MODEL)),
-        _ => Ok(()),
+/// `TypeError` for something that is not a path; `ValueError` for a model with another method.
+pub fn apply_model(config: &mut Config, model: Option<&Bound<'_, PyAny>>, method: Option<&str>) -> PyResult<()> {
+    let Some(m) = model.filter(|m| !m.is_none()) else {
+        return Ok(());
+    };
+    let path: std::path::PathBuf = m.extract().map_err(|_| {
+        pyo3::exceptions::PyTypeError::new_err("`model` must be a path (str or os.PathLike) to an .onnx file")
+    })?;
+    match method {
+        Some(name) if name != "dfc" => {
+            return Err(PyValueError::new_err(format!("`model` is for method 'dfc', not '{name}'")));
+        }
+        _ => config.solver.method = Method::Dfc,
     }
+    config.model.path = Some(path);
+    Ok(())
+}
+
+/// With method `dfc` and no configured runtime: the ONNX Runtime library of the `onnxruntime`
+/// package of this interpreter (a dependency of the wheel), unless `ORT_DYLIB_PATH` is set.
+pub fn with_python_onnxruntime(py: Python<'_>, mut config: Config) -> Config {
+    if config.solver.method != Method::Dfc
+        || config.model.onnxruntime_path.is_some()
+        || std::env::var_os("ORT_DYLIB_PATH").is_some()
+    {
+        return config;
+    }
+    let found = (|| -> PyResult<Option<std::path::PathBuf>> {
+        let spec = py.import("importlib.util")?.call_method1("find_spec", ("onnxruntime",))?;
+        if spec.is_none() {
+            return Ok(None);
+        }
+        let locations = spec.getattr("submodule_search_locations")?;
+        if locations.is_none() {
+            return Ok(None);
+        }
+        let first: String = locations.try_iter()?.next().transpose()?.map_or(Ok(String::new()), |x| x.extract())?;
+        Ok((!first.is_empty()).then(|| std::path::PathBuf::from(first).join("capi")))
+    })();
+    if let Ok(Some(dir)) = found {
+        if dir.is_dir() {
+            config.model.onnxruntime_path = Some(dir);
+        }
+    }
+    config
 }
 
 /// The configuration the keyword options describe: a preset (or the defaults), then each option.
 ///
 /// # Errors
-/// `ValueError` for an unknown preset or an out-of-range value, `DfcError` for `method="dfc"`.
+/// `ValueError` for an unknown preset or an out-of-range value.
 pub fn build_config(
     preset: Option<&str>,
     voxel_size_m: Option<f64>,

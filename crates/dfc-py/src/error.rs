@@ -7,7 +7,8 @@
 //! | `InvalidInput` while reading a file (an empty cloud, NaN in the file) | `OSError` |
 //! | `InvalidInput` otherwise (arrays, too few points after downsampling) | `ValueError` |
 //! | `Config` (a value out of range, an unknown preset or key) | `ValueError` |
-//! | anything else, and features this build lacks (`method="dfc"`, `model=`) | `dfc.DfcError` |
+//! | `Config` about the ONNX Runtime library or a shipped model not found (`method="dfc"`) | `dfc.DfcError` |
+//! | anything else | `dfc.DfcError` |
 
 use dfc_core::Error;
 use pyo3::exceptions::{PyException, PyOSError, PyValueError};
@@ -46,11 +47,12 @@ pub fn to_py(err: Error, context: Context) -> PyErr {
             Context::File => PyOSError::new_err(message),
             Context::Data => PyValueError::new_err(message),
         },
+        // The runtime library or a shipped model not found: not a bad value of the caller's.
+        Error::Config(m) if m.contains("ONNX Runtime") || m.contains("DFC model") => {
+            DfcError::new_err(format!("invalid configuration: {m}"))
+        }
         e @ Error::Config(_) => PyValueError::new_err(e.to_string()),
         other => DfcError::new_err(other.to_string()),
     }
 }
 
-/// The message for features that need the trained model.
-pub const NO_MODEL: &str = "method 'dfc' needs the trained model, which is not in this build of dfc \
-     (it comes with the ONNX model); use method='geometric' (the default) or method='ransac', and model=None";

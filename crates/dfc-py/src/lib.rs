@@ -34,7 +34,7 @@ use numpy::PyArray2;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
-use crate::config::{PyConfig, build_config, check_model};
+use crate::config::{PyConfig, apply_model, build_config, with_python_onnxruntime};
 use crate::convert::{points_arg, points_out, positive};
 use crate::error::{Context, DfcError, to_py};
 use crate::registration::PyRegistration;
@@ -126,8 +126,9 @@ impl PyRegistrar {
     /// A registrar for `config` (None: `dfc.Config()`, the defaults).
     #[new]
     #[pyo3(signature = (config=None))]
-    fn new(config: Option<PyRef<'_, PyConfig>>) -> PyResult<Self> {
+    fn new(py: Python<'_>, config: Option<PyRef<'_, PyConfig>>) -> PyResult<Self> {
         let config = config.map_or_else(Config::default, |c| c.inner.clone());
+        let config = with_python_onnxruntime(py, config);
         Ok(Self { inner: Arc::new(Registrar::new(config).map_err(|e| to_py(e, Context::Data))?) })
     }
 
@@ -181,8 +182,10 @@ impl PyRegistrar {
 /// `target_from_source`, whether it is verified, and diagnostics. The GIL is released meanwhile.
 ///
 /// `preset`: 'indoor', 'outdoor', 'object' or None (defaults: the voxel is chosen from the
-/// clouds); the other options override it. `model` is for method 'dfc', which needs the trained
-/// model, not in this build.
+/// clouds); the other options override it. `method`: 'geometric' (default), 'ransac' or 'dfc'
+/// (the trained network, through the `onnxruntime` package's library). `model`: an ONNX model
+/// for method 'dfc' (default: the shipped indoor or outdoor model, chosen by the inlier
+/// threshold); giving one implies method 'dfc'.
 #[pyfunction]
 #[pyo3(signature = (source, target, *, preset=None, voxel_size_m=None, method=None, refine=true, seed=0, model=None))]
 fn register(
@@ -196,8 +199,9 @@ fn register(
     seed: u64,
     model: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PyRegistration> {
-    check_model(model)?;
-    let config = build_config(preset, voxel_size_m, None, method, refine, seed)?;
+    let mut config = build_config(preset, voxel_size_m, None, method, refine, seed)?;
+    apply_model(&mut config, model, method)?;
+    let config = with_python_onnxruntime(py, config);
     let registrar = Registrar::new(config).map_err(|e| to_py(e, Context::Data))?;
     register_clouds(py, &registrar, source, target)
 }
@@ -217,8 +221,9 @@ fn register_correspondences(
     seed: u64,
     model: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PyRegistration> {
-    check_model(model)?;
-    let config = build_config(preset, None, inlier_threshold_m, method, true, seed)?;
+    let mut config = build_config(preset, None, inlier_threshold_m, method, true, seed)?;
+    apply_model(&mut config, model, method)?;
+    let config = with_python_onnxruntime(py, config);
     let registrar = Registrar::new(config).map_err(|e| to_py(e, Context::Data))?;
     register_corr(py, &registrar, source_points, target_points, inlier_threshold_m)
 }

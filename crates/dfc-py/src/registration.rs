@@ -296,7 +296,7 @@ impl PyRegistration {
     }
 
     /// Wall time of each stage, milliseconds: downsample_ms, normals_ms, features_ms,
-    /// matching_ms, solver_ms, refine_ms, total_ms.
+    /// matching_ms, network_ms (method dfc), solver_ms, refine_ms, total_ms.
     #[getter]
     fn timings<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         timings_dict(py, &self.inner.timings)

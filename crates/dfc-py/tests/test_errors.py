@@ -55,11 +55,10 @@ def test_empty_and_too_small_clouds():
     "kwargs, exc, expect",
     [
         ({"preset": "underwater"}, ValueError, "unknown preset `underwater`"),
-        ({"method": "icp"}, ValueError, "`method` must be 'geometric' or 'ransac', got 'icp'"),
+        ({"method": "icp"}, ValueError, "`method` must be 'geometric', 'ransac' or 'dfc', got 'icp'"),
         ({"voxel_size_m": -1.0}, ValueError, "voxel_size_m"),
         ({"voxel_size_m": float("nan")}, ValueError, "voxel_size_m"),
-        ({"method": "dfc"}, dfc.DfcError, "needs the trained model"),
-        ({"model": "models/dfc.onnx"}, dfc.DfcError, "needs the trained model"),
+        ({"model": "no/such/model.onnx"}, FileNotFoundError, "no/such/model.onnx"),
         ({"seed": -1}, OverflowError, None),
     ],
 )
@@ -113,8 +112,10 @@ def test_register_correspondences_errors():
         dfc.register_correspondences(GOOD, GOOD, inlier_threshold_m=0.0)
     with pytest.raises(ValueError, match="`source_points`"):
         dfc.register_correspondences(GOOD[:, :2], GOOD, inlier_threshold_m=0.1)
-    with pytest.raises(dfc.DfcError):
+    with pytest.raises(FileNotFoundError, match="x.onnx"):
         dfc.register_correspondences(GOOD, GOOD, inlier_threshold_m=0.1, model="x.onnx")
+    with pytest.raises(ValueError, match="`model` is for method 'dfc'"):
+        dfc.register_correspondences(GOOD, GOOD, inlier_threshold_m=0.1, method="ransac", model="x.onnx")
 
 
 def test_stage_argument_errors():

@@ -68,8 +68,9 @@ def test_config_partial_and_invalid():
         dfc.Config.from_toml("[solver]\nnum_seedz = 3\n")
     with pytest.raises(ValueError, match="voxel_size_m"):
         dfc.Config.from_dict({"preprocess": {"voxel_size_m": -1.0}})
+    assert dfc.Config.from_dict({"solver": {"method": "dfc"}}).method == "dfc"
     with pytest.raises(ValueError):
-        dfc.Config.from_dict({"solver": {"method": "dfc"}})
+        dfc.Config.from_dict({"solver": {"method": "icp"}})
     with pytest.raises(TypeError):
         dfc.Config.from_dict([("seed", 1)])  # type: ignore[arg-type]
 

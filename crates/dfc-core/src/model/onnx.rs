@@ -63,13 +63,23 @@ impl OnnxModel {
     /// [`Error::Config`] if the runtime cannot be loaded, [`Error::Format`] naming the model file
     /// if it cannot be read as an ONNX model.
     pub fn load(model: &Path, library: &Path, threads: usize) -> Result<Self> {
-        let env = runtime(library)?;
         if !model.is_file() {
             return Err(Error::io(model, std::io::Error::from(std::io::ErrorKind::NotFound)));
         }
+        let bytes = std::fs::read(model).map_err(|e| Error::io(model, e))?;
+        Self::load_from_memory(&bytes, model, library, threads)
+    }
+
+    /// Loads a model from its bytes; `name` is what errors call it.
+    ///
+    /// # Errors
+    /// As [`Self::load`].
+    pub fn load_from_memory(bytes: &[u8], name: &Path, library: &Path, threads: usize) -> Result<Self> {
+        let env = runtime(library)?;
+        let model = name;
         let session = Session::builder(env)
             .and_then(|b| b.with_intra_threads(threads.max(1)).map_err(Into::into))
-            .and_then(|mut b| b.commit_from_file(model))
+            .and_then(|mut b| b.commit_from_memory(bytes))
             .map_err(|e| model_error(model, e))?;
         let graph_k = match session.inputs().iter().find(|i| i.name() == "knn_index") {
             None => None,

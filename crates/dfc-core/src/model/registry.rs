@@ -3,11 +3,12 @@
 //! Without an explicit `model.path`, the model is chosen by the inlier threshold tau:
 //! [`INDOOR_MODEL`] when tau < [`OUTDOOR_TAU_M`], [`OUTDOOR_MODEL`] otherwise. Model files are
 //! looked for, in order, in `DFC_MODEL_DIR`, next to the executable and in its `models/` folder,
-//! and in the repository's `models/`.
+//! and in the repository's `models/`; if none has it, the copy embedded in the library at build
+//! time (see `build.rs`) is used.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, OnceLock};
 
 use super::{OnnxModel, find_onnxruntime};
 use crate::config::ModelConfig;
@@ -38,16 +39,42 @@ pub fn model_search_path() -> Vec<(String, PathBuf)> {
     out
 }
 
-/// The shipped model file `name`, from [`model_search_path`].
+/// The copy of the shipped model `name` embedded at build time, if there is one.
+#[must_use]
+pub fn embedded_model(name: &str) -> Option<&'static [u8]> {
+    match name {
+        #[cfg(dfc_model_indoor)]
+        INDOOR_MODEL => Some(include_bytes!(env!("DFC_MODEL_INDOOR"))),
+        #[cfg(dfc_model_outdoor)]
+        OUTDOOR_MODEL => Some(include_bytes!(env!("DFC_MODEL_OUTDOOR"))),
+        _ => None,
+    }
+}
+
+/// Where the shipped model `name` comes from.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub enum ModelSource {
+    /// A file.
+    File(PathBuf),
+    /// The copy embedded in the library (`name` is the shipped file name).
+    Embedded(&'static str),
+}
+
+/// The shipped model `name`: a file from [`model_search_path`], else the embedded copy.
 ///
 /// # Errors
 /// [`Error::Config`] listing the folders tried.
-pub fn find_model(name: &str) -> Result<PathBuf> {
+pub fn find_model(name: &str) -> Result<ModelSource> {
     let places = model_search_path();
     for (_, dir) in &places {
         let p = dir.join(name);
         if p.is_file() {
-            return Ok(p);
+            return Ok(ModelSource::File(p));
+        }
+    }
+    for shipped in [INDOOR_MODEL, OUTDOOR_MODEL] {
+        if shipped == name && embedded_model(shipped).is_some() {
+            return Ok(ModelSource::Embedded(shipped));
         }
     }
     let tried: Vec<String> = places.iter().map(|(l, p)| format!("{l} ({})", p.display())).collect();
@@ -64,13 +91,18 @@ pub fn dfc_available(config: &ModelConfig) -> bool {
     model && find_onnxruntime(config.onnxruntime_path.as_deref()).is_ok()
 }
 
-/// The runtime library and the model sessions a registrar uses, loaded on first use and shared.
+/// Loaded sessions, process-wide (the runtime library is process-wide too), keyed by model and
+/// thread count: registrars built per pair (as `dfc eval` does) load each model once.
+type SessionCache = Mutex<HashMap<(ModelSource, usize), Arc<OnnxModel>>>;
+static SESSIONS: OnceLock<SessionCache> = OnceLock::new();
+
+/// The runtime library and the models a registrar uses; sessions load on first use and are
+/// shared by every registrar of the process.
 #[derive(Debug)]
 pub struct Network {
     library: PathBuf,
     explicit: Option<PathBuf>,
     threads: usize,
-    loaded: Mutex<HashMap<PathBuf, Arc<OnnxModel>>>,
 }
 
 impl Network {
@@ -86,16 +118,16 @@ impl Network {
             }
         }
         let threads = if config.threads == 0 { rayon::current_num_threads() } else { config.threads };
-        Ok(Self { library, explicit: config.path.clone(), threads, loaded: Mutex::new(HashMap::new()) })
+        Ok(Self { library, explicit: config.path.clone(), threads })
     }
 
-    /// The model file for inlier threshold `tau_m`.
+    /// The model for inlier threshold `tau_m`.
     ///
     /// # Errors
     /// [`Error::Config`] if the shipped model is not found.
-    pub fn model_path(&self, tau_m: f64) -> Result<PathBuf> {
+    pub fn model_source(&self, tau_m: f64) -> Result<ModelSource> {
         match &self.explicit {
-            Some(p) => Ok(p.clone()),
+            Some(p) => Ok(ModelSource::File(p.clone())),
             None => find_model(if tau_m < OUTDOOR_TAU_M { INDOOR_MODEL } else { OUTDOOR_MODEL }),
         }
     }
@@ -105,13 +137,23 @@ impl Network {
     /// # Errors
     /// As [`Self::model_path`] and [`OnnxModel::load`].
     pub fn model(&self, tau_m: f64) -> Result<Arc<OnnxModel>> {
-        let path = self.model_path(tau_m)?;
-        let mut loaded = self.loaded.lock().map_err(|_| Error::Config("a model load panicked".into()))?;
-        if let Some(m) = loaded.get(&path) {
+        let source = self.model_source(tau_m)?;
+        let key = (source.clone(), self.threads);
+        let mut loaded = SESSIONS
+            .get_or_init(|| Mutex::new(HashMap::new()))
+            .lock()
+            .map_err(|_| Error::Config("a model load panicked".into()))?;
+        if let Some(m) = loaded.get(&key) {
             return Ok(Arc::clone(m));
         }
-        let m = Arc::new(OnnxModel::load(&path, &self.library, self.threads)?);
-        loaded.insert(path, Arc::clone(&m));
+        let m = Arc::new(match &source {
+            ModelSource::File(p) => OnnxModel::load(p, &self.library, self.threads)?,
+            ModelSource::Embedded(name) => {
+                let bytes = embedded_model(name).unwrap_or_default();
+                OnnxModel::load_from_memory(bytes, Path::new(name), &self.library, self.threads)?
+            }
+        });
+        loaded.insert(key, Arc::clone(&m));
         Ok(m)
     }
 }

@@ -159,6 +159,9 @@ pub fn top_k(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) {
     if k == 0 {
         return;
     }
+    if row.len() >= 2 * SAMPLE_STRIDE * k && top_k_sampled(row, k, top) {
+        return;
+    }
     // `top` is a binary min-heap under `weaker` (the entry to evict first at the root), so a
     // replacement costs O(log k). `floor` is the value a candidate must exceed: 0 until the heap
     // is full, then its minimum (an equal value cannot replace it: indices only grow, and ties go
@@ -186,6 +189,32 @@ pub fn top_k(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) {
             floor = offer(top, k, (v, (base + o) as u32));
         }
     }
+}
+
+/// Stride of the sample whose k-th largest value bounds a row's k-th largest from below.
+const SAMPLE_STRIDE: usize = 8;
+
+/// Exact top-k through a floor from a strided sample: the sample is a subset of the row, so its
+/// k-th largest positive value `f` is at most the row's k-th largest, and every entry of the
+/// row's top k is `>= f`. The entries `>= f` (about `SAMPLE_STRIDE * k` of them) are collected
+/// in one pass and the k best chosen among them (larger value, then lower index). Returns false,
+/// leaving `top` empty, when the sample has fewer than k positive values.
+fn top_k_sampled(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) -> bool {
+    let mut sample: Vec<f32> = row.iter().step_by(SAMPLE_STRIDE).copied().filter(|&v| v > 0.0).collect();
+    if sample.len() < k {
+        return false;
+    }
+    let (_, &mut floor, _) = sample.select_nth_unstable_by(k - 1, |a, b| b.total_cmp(a));
+    for (i, &v) in row.iter().enumerate() {
+        if v >= floor {
+            top.push((v, i as u32));
+        }
+    }
+    if top.len() > k {
+        top.select_nth_unstable_by(k - 1, |a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+        top.truncate(k);
+    }
+    true
 }
 
 /// Adds `e` to the heap (replacing the root when full); returns the new floor.
@@ -277,7 +306,12 @@ pub(crate) fn refine(
 }
 
 /// Seeds by score with non-maximum suppression, best first. Ties in score go to the lower index.
-fn select_seeds(c: &Correspondences, scores: &[f32], num_seeds: usize, nms_radius_m: f64) -> Vec<u32> {
+pub(crate) fn select_seeds(
+    c: &Correspondences,
+    scores: &[f32],
+    num_seeds: usize,
+    nms_radius_m: f64,
+) -> Vec<u32> {
     let mut order: Vec<u32> = (0..scores.len() as u32).collect();
     order.sort_by(|&a, &b| scores[b as usize].total_cmp(&scores[a as usize]).then(a.cmp(&b)));
     if nms_radius_m <= 0.0 {
@@ -424,6 +458,35 @@ pub(crate) mod tests {
 
     #[test]
     fn top_k_matches_sorting() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        // 300: the heap path; 5000: the sampled-floor path (ties galore: 20 distinct values); 800
+        // with few positives: the sample falls short and the heap path runs.
+        for (len, frac_positive) in [(300usize, 0.75f32), (5000, 0.75), (5000, 0.02), (800, 0.06)] {
+            for _ in 0..20 {
+                let row: Vec<f32> = (0..len)
+                    .map(|_| {
+                        if rng.random::<f32>() < frac_positive {
+                            f32::from(rng.random_range(1u8..21)) / 20.0
+                        } else {
+                            -f32::from(rng.random_range(0u8..3))
+                        }
+                    })
+                    .collect();
+                let mut top = Vec::new();
+                top_k(&row, 40, &mut top);
+                let mut got: Vec<u32> = top.iter().map(|t| t.1).collect();
+                got.sort_unstable();
+                let mut want: Vec<u32> = (0..len as u32).filter(|&j| row[j as usize] > 0.0).collect();
+                want.sort_by(|&a, &b| row[b as usize].total_cmp(&row[a as usize]).then(a.cmp(&b)));
+                want.truncate(40);
+                want.sort_unstable();
+                assert_eq!(got, want, "len {len}, positive {frac_positive}");
+            }
+        }
+    }
+
+    #[test]
+    fn top_k_small_rows() {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         for _ in 0..50 {
             let row: Vec<f32> = (0..300).map(|_| f32::from(rng.random_range(0u8..20)) / 10.0 - 0.5).collect();

@@ -51,6 +51,9 @@ pub struct DfmParams {
     pub weighting: Weighting,
     /// Reweighted refinement steps of the winner (0 to return the raw winner).
     pub refine_iterations: usize,
+    /// Spatial non-maximum suppression of the seeds, metres (0: none, the paper's one-shot
+    /// selection).
+    pub nms_radius_m: f64,
 }
 
 /// Everything DFM decided, for parity tests and diagnostics.
@@ -104,10 +107,7 @@ pub fn solve_traced(
     if n < 3 || confidence.len() != n || features.len() != n * dim || dim == 0 {
         return None;
     }
-    let mut order: Vec<u32> = (0..n as u32).collect();
-    order.sort_by(|&a, &b| confidence[b as usize].total_cmp(&confidence[a as usize]).then(a.cmp(&b)));
-    order.truncate(p.num_seeds.min(n));
-    let seeds = order;
+    let seeds = super::consistency::select_seeds(c, confidence, p.num_seeds, p.nms_radius_m);
     let k = p.k.min(n - 1);
     let inv_sigma2 = 1.0 / (p.sigma * p.sigma);
     let row = |i: usize| &features[i * dim..(i + 1) * dim];
@@ -225,6 +225,7 @@ mod tests {
                 power_iterations: 20,
                 weighting,
                 refine_iterations: 20,
+                nms_radius_m: 0.0,
             };
             let (r, trace) = solve_traced(&c, &f, dim, &conf, &p).unwrap();
             let e = r.target_from_source * truth.inverse();
