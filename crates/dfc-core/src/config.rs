@@ -249,6 +249,21 @@ pub struct ModelConfig {
     /// Spatial non-maximum suppression of the network's seeds, in units of the inlier threshold
     /// (0: none, the paper's one-shot top-N_S). Default 0.
     pub seed_nms_radius_tau: f64,
+    /// Where each seed's local set and consistency come from: `feature` (default, the paper: its
+    /// k nearest in the network's feature space, feature consistency) or `spatial` (an ablation:
+    /// the learning-free solver's spatial compatibility, with the network's seeds).
+    pub local_sets: LocalSets,
+}
+
+/// Where a seed's local set comes from under method `dfc` (see [`ModelConfig::local_sets`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum LocalSets {
+    /// Nearest neighbours in feature space, feature consistency (deep feature matching).
+    #[default]
+    Feature,
+    /// Spatial compatibility (the learning-free solver's), seeds from the network.
+    Spatial,
 }
 
 impl Default for ModelConfig {
@@ -260,6 +275,7 @@ impl Default for ModelConfig {
             weighting: crate::solver::dfm::Weighting::Power,
             feature_sigma: 1.0,
             seed_nms_radius_tau: 0.0,
+            local_sets: LocalSets::Feature,
         }
     }
 }

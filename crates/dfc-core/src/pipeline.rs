@@ -7,7 +7,7 @@ use std::time::Instant;
 use serde::{Deserialize, Serialize};
 
 use crate::cloud::{Correspondences, PointCloud};
-use crate::config::{Config, Method};
+use crate::config::{Config, LocalSets, Method};
 use crate::error::{Error, Result};
 use crate::features::compute_fpfh;
 use crate::geometry::voxel::count_voxels;
@@ -123,8 +123,11 @@ impl Registrar {
     /// [`Error::Io`] for a missing `model.path`.
     pub fn new(config: Config) -> Result<Self> {
         config.validate()?;
-        let network =
-            if config.solver.method == Method::Dfc { Some(Arc::new(Network::new(&config.model)?)) } else { None };
+        let network = if config.solver.method == Method::Dfc {
+            Some(Arc::new(Network::new(&config.model)?))
+        } else {
+            None
+        };
         Ok(Self { config, network })
     }
 
@@ -331,7 +334,9 @@ impl Registrar {
             ),
             Method::Dfc => {
                 let network = self.network.as_ref().ok_or_else(|| {
-                    Error::Config("method `dfc` without a network (build the Registrar with Registrar::new)".into())
+                    Error::Config(
+                        "method `dfc` without a network (build the Registrar with Registrar::new)".into(),
+                    )
                 })?;
                 // The network needs a graph of 16 neighbours; fewer correspondences cannot be solved.
                 if corr.len() < 16 {
@@ -348,22 +353,36 @@ impl Registrar {
                         .collect();
                     let out = model.run(&rows, tau_m as f32)?;
                     network_ms = ms(t);
-                    dfm::solve(
-                        corr,
-                        &out.features,
-                        crate::model::onnx::FEATURE_DIM,
-                        &out.confidence,
-                        &DfmParams {
+                    if self.config.model.local_sets == LocalSets::Spatial {
+                        let soa = crate::solver::compatibility::SoaCorrespondences::new(corr);
+                        let params = ConsistencyParams {
                             num_seeds: s.num_seeds,
                             k: s.k,
-                            sigma: self.config.model.feature_sigma as f32,
+                            sigma_m: s.sigma_tau * tau_m,
+                            nms_radius_m: self.config.model.seed_nms_radius_tau * tau_m,
                             inlier_threshold_m: tau_m,
                             power_iterations: s.power_iterations,
-                            weighting: self.config.model.weighting,
                             refine_iterations: s.refine_iterations,
-                            nms_radius_m: self.config.model.seed_nms_radius_tau * tau_m,
-                        },
-                    )
+                        };
+                        consistency::solve_with_scores(corr, &soa, &out.confidence, &params)
+                    } else {
+                        dfm::solve(
+                            corr,
+                            &out.features,
+                            crate::model::onnx::FEATURE_DIM,
+                            &out.confidence,
+                            &DfmParams {
+                                num_seeds: s.num_seeds,
+                                k: s.k,
+                                sigma: self.config.model.feature_sigma as f32,
+                                inlier_threshold_m: tau_m,
+                                power_iterations: s.power_iterations,
+                                weighting: self.config.model.weighting,
+                                refine_iterations: s.refine_iterations,
+                                nms_radius_m: self.config.model.seed_nms_radius_tau * tau_m,
+                            },
+                        )
+                    }
                 }
             }
         };

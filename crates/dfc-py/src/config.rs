@@ -103,7 +103,11 @@ pub fn parse_method(name: &str) -> PyResult<Method> {
 ///
 /// # Errors
 /// `TypeError` for something that is not a path; `ValueError` for a model with another method.
-pub fn apply_model(config: &mut Config, model: Option<&Bound<'_, PyAny>>, method: Option<&str>) -> PyResult<()> {
+pub fn apply_model(
+    config: &mut Config,
+    model: Option<&Bound<'_, PyAny>>,
+    method: Option<&str>,
+) -> PyResult<()> {
     let Some(m) = model.filter(|m| !m.is_none()) else {
         return Ok(());
     };
@@ -138,7 +142,8 @@ pub fn with_python_onnxruntime(py: Python<'_>, mut config: Config) -> Config {
         if locations.is_none() {
             return Ok(None);
         }
-        let first: String = locations.try_iter()?.next().transpose()?.map_or(Ok(String::new()), |x| x.extract())?;
+        let first: String =
+            locations.try_iter()?.next().transpose()?.map_or(Ok(String::new()), |x| x.extract())?;
         Ok((!first.is_empty()).then(|| std::path::PathBuf::from(first).join("capi")))
     })();
     if let Ok(Some(dir)) = found {

@@ -55,4 +55,3 @@ pub fn to_py(err: Error, context: Context) -> PyErr {
         other => DfcError::new_err(other.to_string()),
     }
 }
-

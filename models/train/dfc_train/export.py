@@ -31,7 +31,7 @@ from torch import nn
 
 from .data import make_fixture_pair
 from .dfm import DfmParams, dfm
-from .network import DfcNet, knn_graph, normalise_pair
+from .network import DfcNet, compatibility_degree, knn_graph, normalise_pair
 from .train import load_model
 
 INPUT_NAMES = ["correspondences", "tau_m"]
@@ -59,6 +59,23 @@ class ExportedKnnInput(Exported):
         return feats, conf
 
 
+class ExportedDegree(Exported):
+    """`degree_input` models: (correspondences, tau_m, degree) -> same."""
+
+    def forward(self, correspondences: torch.Tensor, tau_m: torch.Tensor, degree: torch.Tensor):
+        feats, conf, _ = self.net(correspondences, tau_m, None, degree)
+        return feats, conf
+
+
+class ExportedKnnDegree(Exported):
+    """`degree_input` models with the graph from outside: (correspondences, tau_m, knn_index, degree)."""
+
+    def forward(self, correspondences: torch.Tensor, tau_m: torch.Tensor, knn_index: torch.Tensor,
+                degree: torch.Tensor):
+        feats, conf, _ = self.net(correspondences, tau_m, knn_index, degree)
+        return feats, conf
+
+
 def export_onnx(net: DfcNet, path: str | Path, n_example: int = 500, knn_input: bool = False) -> Path:
     """Writes `path` (single file, dynamic N) and returns it. With knn_input, the graph takes
     `knn_index` int64 [1, N, k] (row i: the k nearest correspondences of i in the normalised
@@ -75,6 +92,12 @@ def export_onnx(net: DfcNet, path: str | Path, n_example: int = 500, knn_input: 
         args = args + (knn_graph(normalise_pair(args[0], args[1]), net.cfg.k),)
         shapes["knn_index"] = {1: n_dim}
         module, names = ExportedKnnInput(net).eval(), names + ["knn_index"]
+    if net.cfg.degree_input:
+        # The N x N degree is computed by the caller (dfc-core, 3 ms at N = 5000), never in ONNX.
+        args = args + (compatibility_degree(args[0], args[1]),)
+        shapes["degree"] = {1: n_dim}
+        module = (ExportedKnnDegree if knn_input else ExportedDegree)(net).eval()
+        names = names + ["degree"]
     with torch.no_grad():
         prog = torch.onnx.export(
             module, args, dynamo=True, opset_version=OPSET,

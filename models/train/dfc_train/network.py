@@ -46,6 +46,11 @@ class NetConfig:
     #: rotation-invariant length difference | |x_j - x_i| - |y_j - y_i| | (in tau units);
     #: "pointnet" drops the graph (each correspondence alone: 6 channels, K = 1).
     edge: str = "paper"
+    #: Two more edge channels (s_i, s_j - s_i) from the spatial-compatibility degree
+    #: s_i = sum_j max(0, 1 - (|x_i - x_j| - |y_i - y_j|)^2 / tau^2), divided by its maximum:
+    #: the global, rotation-invariant signal of the learning-free solver. An input `degree [B, N]`
+    #: (computed in Rust at inference, by `compatibility_degree` in training).
+    degree_input: bool = False
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -71,22 +76,39 @@ def knn_graph(m: torch.Tensor, k: int) -> torch.Tensor:
     return torch.topk(score, k, dim=-1, largest=True, sorted=True).indices
 
 
-def edge_features(m: torch.Tensor, idx: torch.Tensor, length: bool = False) -> torch.Tensor:
-    """(m_i, m_j - m_i) for every edge: [B, N, C], [B, N, K] -> [B, 2C, N, K]; with `length`, a
-    last channel | |dx| - |dy| | (dx, dy: the first and second halves of m_j - m_i)."""
+def compatibility_degree(corr: torch.Tensor, tau_m: torch.Tensor) -> torch.Tensor:
+    """[B, N, 6] metres, tau [B] -> [B, N]: s_i = sum_{j != i} max(0, 1 - d_ij^2 / tau^2) with
+    d_ij = | |x_i - x_j| - |y_i - y_j| | (dfc-core's `SoaCorrespondences::degrees`, sigma = tau)."""
+    x, y = corr[..., :3], corr[..., 3:]
+    d = torch.cdist(x, x) - torch.cdist(y, y)
+    t2 = (tau_m.reshape(-1, 1, 1).to(corr.dtype)) ** 2
+    c = (1.0 - d * d / t2).clamp_min(0.0)
+    return c.sum(dim=-1) - 1.0
+
+
+def edge_features(m: torch.Tensor, idx: torch.Tensor, length: bool = False,
+                  extra: torch.Tensor | None = None) -> torch.Tensor:
+    """(m_i, m_j - m_i) for every edge: [B, N, 6], [B, N, K] -> [B, 12, N, K]; with `length`, a
+    channel | |dx| - |dy| | (dx, dy: the source and target halves of m_j - m_i); with `extra`
+    [B, N, E], channels (e_i, e_j - e_i) after those."""
     b, n, c = m.shape
     k = idx.shape[-1]
-    flat = idx.reshape(b, n * k, 1).expand(b, n * k, c)
-    nb = torch.gather(m, 1, flat).reshape(b, n, k, c)
-    centre = m.unsqueeze(2).expand(b, n, k, c)
+    if extra is not None:
+        m = torch.cat([m, extra], dim=-1)
+    cc = m.shape[-1]
+    flat = idx.reshape(b, n * k, 1).expand(b, n * k, cc)
+    nb = torch.gather(m, 1, flat).reshape(b, n, k, cc)
+    centre = m.unsqueeze(2).expand(b, n, k, cc)
     d = nb - centre
-    parts = [centre, d]
+    parts = [centre[..., :c], d[..., :c]]
     if length:
         h = c // 2
         dx = (d[..., :h] * d[..., :h]).sum(dim=-1, keepdim=True).clamp_min(1e-12).sqrt()
-        dy = (d[..., h:] * d[..., h:]).sum(dim=-1, keepdim=True).clamp_min(1e-12).sqrt()
+        dy = (d[..., h:c] * d[..., h:c]).sum(dim=-1, keepdim=True).clamp_min(1e-12).sqrt()
         parts.append((dx - dy).abs())
-    e = torch.cat(parts, dim=-1)  # [B, N, K, 2C (+1)]
+    if extra is not None:
+        parts += [centre[..., c:], d[..., c:]]
+    e = torch.cat(parts, dim=-1)  # [B, N, K, channels]
     return e.permute(0, 3, 1, 2)
 
 
@@ -111,7 +133,10 @@ class DfcNet(nn.Module):
         if self.cfg.edge not in ("paper", "length", "pointnet"):
             raise ValueError(f"edge must be 'paper', 'length' or 'pointnet', got {self.cfg.edge!r}")
         conv = _conv2d if self.cfg.stride_axis == "neighbour" else _conv1d
-        self.edge = _conv2d({"paper": 12, "length": 13, "pointnet": 6}[self.cfg.edge], 64)
+        cin = {"paper": 12, "length": 13, "pointnet": 6}[self.cfg.edge]
+        if self.cfg.degree_input:
+            cin += 1 if self.cfg.edge == "pointnet" else 2
+        self.edge = _conv2d(cin, 64)
         self.scale1 = nn.Sequential(conv(64, 64), conv(64, 64))
         self.scale2 = nn.Sequential(conv(64, 64), conv(64, 64))
         self.scale3 = nn.Sequential(conv(64, 128), conv(128, 128))
@@ -122,19 +147,27 @@ class DfcNet(nn.Module):
             nn.Conv1d(64, 1, 1),
         )
 
-    def forward(self, corr: torch.Tensor, tau_m: torch.Tensor, knn_index: torch.Tensor | None = None):
-        """corr [B, N, 6] metres, tau_m [B] or [1] metres -> (features [B, N, 256] unit rows,
+    def forward(self, corr: torch.Tensor, tau_m: torch.Tensor, knn_index: torch.Tensor | None = None,
+                degree: torch.Tensor | None = None):
+        """corr [B, N, 6] metres, tau_m [B] or [1] metres (degree [B, N] for `degree_input`
+        models; computed here if not given) -> (features [B, N, 256] unit rows,
         confidence [B, N] in (0, 1), logits [B, N])."""
         m = normalise_pair(corr, tau_m)
+        extra = None
+        if self.cfg.degree_input:
+            if degree is None:
+                degree = compatibility_degree(corr, tau_m)
+            extra = (degree / degree.amax(dim=1, keepdim=True).clamp_min(1e-6)).unsqueeze(-1)
         if self.cfg.edge == "pointnet":
-            e = self.edge(m.transpose(1, 2).unsqueeze(3))  # [B, 64, N, 1]: no graph
+            mm = m if extra is None else torch.cat([m, extra], dim=-1)
+            e = self.edge(mm.transpose(1, 2).unsqueeze(3))  # [B, 64, N, 1]: no graph
             s1 = self.scale1(e)
             s2 = self.scale2(s1)
             s3 = self.scale3(s2)
             merged = torch.cat([s1, s2, s3], dim=1).squeeze(3)
             return self._heads(merged)
         idx = knn_graph(m, self.cfg.k) if knn_index is None else knn_index
-        e = self.edge(edge_features(m, idx, self.cfg.edge == "length"))  # [B, 64, N, K]
+        e = self.edge(edge_features(m, idx, self.cfg.edge == "length", extra))  # [B, 64, N, K]
         if self.cfg.stride_axis == "neighbour":
             s1 = self.scale1(e)
             s2 = self.scale2(s1)

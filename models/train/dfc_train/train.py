@@ -73,12 +73,16 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--stride-axis", default="neighbour", choices=["neighbour", "point"])
     ap.add_argument("--edge", default="paper", choices=["paper", "length", "pointnet"],
                     help="edge embedding (see network.NetConfig.edge)")
-    ap.add_argument("--init", default="", help="start from this checkpoint's weights (fine-tuning; a new run)")
+    ap.add_argument("--degree-input", action="store_true", help="the compatibility-degree channels (NetConfig.degree_input)")
+    ap.add_argument("--init", default="", help="start from this checkpoint's weights (a new run); input channels "
+                    "the checkpoint lacks start at zero")
     ap.add_argument("--weights", default="power", choices=["power", "eigh"])
     ap.add_argument("--no-augment", action="store_true")
     ap.add_argument("--max-corr", type=int, default=0,
                     help="subsample each pair to at most this many correspondences per step (seeded; 0: all)")
     ap.add_argument("--max-seconds", type=float, default=0.0, help="stop after this long (0: no limit), checkpointing first")
+    ap.add_argument("--lam", type=float, default=LAMBDA,
+                    help="weight of the pose loss (default 0.01, the paper's; t is in metres)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
     a = ap.parse_args(argv)
@@ -89,11 +93,18 @@ def main(argv: list[str] | None = None) -> None:
     files = list_pairs(a.data)
     pairs = [load_pair(f) for f in files]
     set_seeds(a.seed)
-    net = DfcNet(NetConfig(k=a.k, stride_axis=a.stride_axis, edge=a.edge))
+    net = DfcNet(NetConfig(k=a.k, stride_axis=a.stride_axis, edge=a.edge, degree_input=a.degree_input))
     if a.init:
         ck = torch.load(a.init, map_location="cpu", weights_only=False)
-        net = DfcNet(NetConfig(**ck["net_config"]))
-        net.load_state_dict(ck["model"])
+        own = net.state_dict()
+        for name, w in ck["model"].items():
+            if name in own and own[name].shape != w.shape and own[name].ndim == w.ndim >= 2 \
+                    and own[name].shape[0] == w.shape[0] and own[name].shape[1] > w.shape[1]:
+                padded = torch.zeros_like(own[name])
+                padded[:, : w.shape[1]] = w
+                w = padded
+            own[name] = w
+        net.load_state_dict(own)
     opt = torch.optim.Adam(net.parameters(), lr=a.lr)
     dfm_params = DfmParams(weights=a.weights)
     rng = np.random.default_rng(a.seed)
@@ -125,7 +136,7 @@ def main(argv: list[str] | None = None) -> None:
             if a.max_corr and p.corr.shape[0] > a.max_corr:
                 keep = np.sort(rng.choice(p.corr.shape[0], a.max_corr, replace=False))
                 p = Pair(p.corr[keep], p.gt, p.tau, p.name)
-            loss, parts = train_step(net, p, dfm_params)
+            loss, parts = train_step(net, p, dfm_params, a.lam)
             (loss / a.batch).backward()
             if (j + 1) % a.batch == 0 or j + 1 == len(order):
                 opt.step()

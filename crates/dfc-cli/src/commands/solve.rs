@@ -35,11 +35,8 @@ pub fn run(cli: &Cli, args: &SolveArgs) -> Result<u8> {
         .solve_correspondences(&corr, args.inlier_threshold_m)
         .with_context(|| format!("cannot solve {}", args.correspondences.display()))?;
     let solver_ms = t.elapsed().as_secs_f64() * 1e3;
-    let (transform, num_inliers) = outcome
-        .result
-        .as_ref()
-        .map(|r| (r.target_from_source, r.num_inliers))
-        .with_context(|| {
+    let (transform, num_inliers) =
+        outcome.result.as_ref().map(|r| (r.target_from_source, r.num_inliers)).with_context(|| {
             format!(
                 "too few correspondences in {}: {}",
                 args.correspondences.display(),

@@ -11,7 +11,9 @@ use std::sync::{Mutex, OnceLock};
 use ort::session::Session;
 use ort::value::TensorRef;
 
+use crate::cloud::Correspondences;
 use crate::error::{Error, Result};
+use crate::solver::compatibility::SoaCorrespondences;
 
 /// Feature width of the network.
 pub const FEATURE_DIM: usize = 256;
@@ -43,6 +45,8 @@ pub struct OnnxModel {
     path: PathBuf,
     /// `k` of the `knn_index [1, N, k]` input, for models that take the graph from outside.
     graph_k: Option<usize>,
+    /// Whether the model takes the spatial-compatibility degree `degree [1, N]`.
+    takes_degree: bool,
 }
 
 impl std::fmt::Debug for OnnxModel {
@@ -93,7 +97,8 @@ impl OnnxModel {
                 })?)
             }
         };
-        Ok(Self { session: Mutex::new(session), path: model.to_path_buf(), graph_k })
+        let takes_degree = session.inputs().iter().any(|i| i.name() == "degree");
+        Ok(Self { session: Mutex::new(session), path: model.to_path_buf(), graph_k, takes_degree })
     }
 
     /// `k` of the model's `knn_index` input (the graph is then built in Rust), `None` if the
@@ -125,17 +130,32 @@ impl OnnxModel {
             })?),
             None => None,
         };
+        // The degree with sigma = tau, as `compatibility_degree` in models/train/dfc_train/network.py.
+        let degree = self.takes_degree.then(|| {
+            let c = Correspondences {
+                source: correspondences.iter().map(|r| [r[0], r[1], r[2]]).collect(),
+                target: correspondences.iter().map(|r| [r[3], r[4], r[5]]).collect(),
+                source_index: Vec::new(),
+                target_index: Vec::new(),
+            };
+            SoaCorrespondences::new(&c).degrees(1.0 / (tau_m * tau_m))
+        });
+        let mut inputs = ort::inputs!["correspondences" => input, "tau_m" => tau];
+        let knn;
+        if let (Some(g), Some(k)) = (&graph, self.graph_k) {
+            knn = TensorRef::from_array_view(([1usize, n, k], &g[..]))
+                .map_err(|e| model_error(&self.path, e))?;
+            inputs.push(("knn_index".into(), knn.into()));
+        }
+        let deg;
+        if let Some(d) = &degree {
+            deg =
+                TensorRef::from_array_view(([1usize, n], &d[..])).map_err(|e| model_error(&self.path, e))?;
+            inputs.push(("degree".into(), deg.into()));
+        }
         let mut session =
             self.session.lock().map_err(|_| model_error(&self.path, "a previous run panicked"))?;
-        let outputs = match (&graph, self.graph_k) {
-            (Some(g), Some(k)) => {
-                let knn = TensorRef::from_array_view(([1usize, n, k], &g[..]))
-                    .map_err(|e| model_error(&self.path, e))?;
-                session.run(ort::inputs!["correspondences" => input, "tau_m" => tau, "knn_index" => knn])
-            }
-            _ => session.run(ort::inputs!["correspondences" => input, "tau_m" => tau]),
-        }
-        .map_err(|e| model_error(&self.path, e))?;
+        let outputs = session.run(inputs).map_err(|e| model_error(&self.path, e))?;
         let get = |name: &str, want: usize| -> Result<Vec<f32>> {
             let value = outputs
                 .get(name)

@@ -79,7 +79,24 @@ pub fn solve(c: &Correspondences, p: &ConsistencyParams) -> Option<SolverResult>
     let soa = SoaCorrespondences::new(c);
     let inv_sigma2 = (1.0 / (p.sigma_m * p.sigma_m)) as f32;
     let scores = soa.degrees(inv_sigma2);
-    let seeds = select_seeds(c, &scores, p.num_seeds, p.nms_radius_m);
+    solve_with_scores(c, &soa, &scores, p)
+}
+
+/// The solver with the seeds ranked by `scores` (one per correspondence; the compatibility
+/// degree in [`solve`], the network's confidence in the hybrid ablation of method `dfc`).
+#[must_use]
+pub fn solve_with_scores(
+    c: &Correspondences,
+    soa: &SoaCorrespondences,
+    scores: &[f32],
+    p: &ConsistencyParams,
+) -> Option<SolverResult> {
+    let n = c.len();
+    if n < 3 || scores.len() != n {
+        return None;
+    }
+    let inv_sigma2 = (1.0 / (p.sigma_m * p.sigma_m)) as f32;
+    let seeds = select_seeds(c, scores, p.num_seeds, p.nms_radius_m);
     let k = p.k.min(n - 1).max(2);
     let tau2 = (p.inlier_threshold_m * p.inlier_threshold_m) as f32;
 
@@ -117,7 +134,7 @@ pub fn solve(c: &Correspondences, p: &ConsistencyParams) -> Option<SolverResult>
         }
     }
     let (mut t, mut count, mut score) = best?;
-    (t, count, score) = refine(c, &soa, t, count, score, p);
+    (t, count, score) = refine(c, soa, t, count, score, p);
     let _ = score;
     Some(SolverResult {
         target_from_source: t,
