@@ -118,3 +118,49 @@ fn rust_graph_matches_and_feeds_the_knn_input_model() {
     println!("knn_index model with the Rust graph vs PyTorch: confidence {worst:.2e}");
     assert!(worst < 1e-4);
 }
+
+/// The shipped indoor model (the knn_index + degree variant) through Rust + ORT against the
+/// PyTorch reference of the same checkpoint on a fixture pair (`models/golden/dfc_indoor_n500.npz`):
+/// the Rust graph and the Rust compatibility degree feed it.
+#[test]
+fn shipped_indoor_model_matches_its_pytorch_reference() {
+    let g = dfc_tests::read_npz(&dfc_tests::models("golden/dfc_indoor_n500.npz"));
+    let (_, corr) = &g["corr"];
+    let tau = g["tau"].1[0];
+    let rows: Vec<[f32; 6]> = corr
+        .chunks_exact(6)
+        .map(|r| r.iter().map(|&v| v as f32).collect::<Vec<_>>().try_into().unwrap())
+        .collect();
+    let lib = find_onnxruntime(None).expect("run scripts/fetch_onnxruntime.sh first");
+    let model = OnnxModel::load(&dfc_tests::models("dfc_indoor.onnx"), &lib, 1).unwrap();
+    let out = model.run(&rows, tau as f32).unwrap();
+    let max_diff =
+        |a: &[f32], b: &[f64]| a.iter().zip(b).map(|(x, y)| (f64::from(*x) - y).abs()).fold(0.0, f64::max);
+    let dc = max_diff(&out.confidence, &g["confidence"].1);
+    let df = max_diff(&out.features, &g["features"].1);
+    println!("shipped indoor model, Rust + ORT vs PyTorch: confidence {dc:.2e}, features {df:.2e}");
+    assert!(dc < 1e-4 && df < 1e-4);
+    let c = Correspondences::from_points(
+        rows.iter().map(|r| [r[0], r[1], r[2]]).collect(),
+        rows.iter().map(|r| [r[3], r[4], r[5]]).collect(),
+    )
+    .unwrap();
+    let p = DfmParams {
+        num_seeds: 200,
+        k: 40,
+        sigma: 1.0,
+        inlier_threshold_m: tau,
+        power_iterations: 20,
+        weighting: Weighting::Power,
+        refine_iterations: 0,
+        nms_radius_m: 0.0,
+    };
+    let (_, trace) = solve_traced(&c, &out.features, 256, &out.confidence, &p).unwrap();
+    let seeds: Vec<u32> = g["seeds"].1.iter().map(|&v| v as u32).collect();
+    assert_eq!(trace.seeds, seeds, "seeds (confidence gap at the cut: {})", g["seed_conf_gap"].1[0]);
+    let want = &g["target_from_source"].1;
+    let m = trace.winner.to_matrix();
+    let wd = (0..16).map(|i| (m[i / 4][i % 4] - want[i]).abs()).fold(0.0, f64::max);
+    println!("winner: max diff {wd:.2e}");
+    assert!(wd < 1e-5);
+}

@@ -91,9 +91,9 @@ pub struct RegisterArgs {
     pub source: PathBuf,
     /// The fixed cloud.
     pub target: PathBuf,
-    /// Solver: dfc (the trained network + deep feature matching), geometric (learning-free
-    /// consistency) or ransac. Default: dfc when a model and the ONNX Runtime library are found
-    /// (and no --config file names a method), otherwise geometric.
+    /// Solver: geometric (learning-free consistency, the default: it registers more pairs than the
+    /// shipped networks, see BENCHMARKS.md), dfc (the trained network + deep feature matching)
+    /// or ransac.
     #[arg(long, value_name = "NAME")]
     pub method: Option<String>,
     /// Write the source, moved into the target frame, to this PLY file.

@@ -39,6 +39,31 @@ fn register_demo_pair_plain_and_json() {
     }
     assert!(v["gt"]["re_deg"].as_f64().unwrap() < 5.0);
     assert!(v["gt"]["te_m"].as_f64().unwrap() < 0.1);
+    assert_eq!(v["method"], "geometric", "{v}");
+    // Method dfc: the shipped indoor model (embedded) and the fetched runtime.
+    let o = dfc(&["register", &s, &t, "--preset", "indoor", "--gt", &gt, "--json", "--method", "dfc"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+    assert_eq!(v["method"], "dfc", "{v}");
+    assert!(v["timings_ms"]["network"].as_f64().unwrap() > 0.0, "{v}");
+    assert!(v["gt"]["re_deg"].as_f64().unwrap() < 5.0 && v["gt"]["te_m"].as_f64().unwrap() < 0.1, "{v}");
+}
+
+#[test]
+fn method_dfc_errors_name_the_model() {
+    let good = data("demo/cloud_bin_0.ply");
+    let o = dfc(&["register", &good, &good, "--method", "dfc", "--model", "/nonexistent/m.onnx"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("/nonexistent/m.onnx"), "{}", stderr(&o));
+    let dir = tempfile::tempdir().unwrap();
+    let bogus = write(dir.path(), "bogus.onnx", b"not a model");
+    let o = dfc(&["register", &good, &good, "--method", "dfc", "--model", &bogus]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("bogus.onnx") && !stderr(&o).contains("panicked"), "{}", stderr(&o));
+    let o = dfc(&["register", &good, &good, "--method", "dfc", "--onnxruntime", "/nonexistent/ort"]);
+    // An explicit library path that does not exist falls through to the other places; the
+    // repository's third_party copy is found, so this still registers.
+    assert_ne!(o.status.code(), Some(2), "{}", stderr(&o));
 }
 
 #[test]

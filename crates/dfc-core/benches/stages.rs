@@ -62,8 +62,13 @@ fn stages(c: &mut Criterion) {
         inlier_threshold_m: tau,
         power_iterations: 20,
         refine_iterations: 20,
+        degree_stride: 1,
     };
     g.bench_function("solver_geometric", |b| b.iter(|| consistency::solve(black_box(&corr), &cp).unwrap()));
+    let strided = ConsistencyParams { degree_stride: 4, ..cp };
+    g.bench_function("solver_geometric_degree_stride_4", |b| {
+        b.iter(|| consistency::solve(black_box(&corr), &strided).unwrap())
+    });
     let one = ConsistencyParams { num_seeds: 1, ..cp };
     g.bench_function("solver_geometric_1_seed", |b| {
         b.iter(|| consistency::solve(black_box(&corr), &one).unwrap())
@@ -178,6 +183,7 @@ fn solver_sweep(c: &mut Criterion) {
                 inlier_threshold_m: tau,
                 power_iterations: 20,
                 refine_iterations: 20,
+                degree_stride: 1,
             };
             g.bench_function(format!("geometric_n{n}_seeds{seeds}"), |b| {
                 b.iter(|| consistency::solve(black_box(&corr), &cp).unwrap())

@@ -155,6 +155,9 @@ pub struct SolverConfig {
     pub power_iterations: usize,
     /// Consistency solver: reweighted refinement steps of the best hypothesis. Default 20.
     pub refine_iterations: usize,
+    /// Consistency solver: seed scores (compatibility degrees) from every n-th correspondence
+    /// only, n*n/stride pairs instead of n*n/2 (1: exact). Default 1.
+    pub degree_stride: usize,
     /// RANSAC: most samples. Default 100000.
     pub ransac_max_iterations: usize,
     /// RANSAC: early-stop confidence. Default 0.999.
@@ -173,6 +176,7 @@ impl Default for SolverConfig {
             nms_radius_tau: 1.0,
             power_iterations: 20,
             refine_iterations: 20,
+            degree_stride: 1,
             ransac_max_iterations: 100_000,
             ransac_confidence: 0.999,
             ransac_edge_ratio: 0.9,
@@ -377,6 +381,7 @@ impl Config {
             ("matching.max_correspondences", self.matching.max_correspondences),
             ("solver.num_seeds", self.solver.num_seeds),
             ("solver.k", self.solver.k),
+            ("solver.degree_stride", self.solver.degree_stride),
         ] {
             if v == 0 {
                 return Err(Error::Config(format!("`{name}` must be at least 1")));

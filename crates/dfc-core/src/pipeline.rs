@@ -320,6 +320,7 @@ impl Registrar {
                     inlier_threshold_m: tau_m,
                     power_iterations: s.power_iterations,
                     refine_iterations: s.refine_iterations,
+                    degree_stride: s.degree_stride,
                 },
             ),
             Method::Ransac => ransac::solve(
@@ -363,6 +364,7 @@ impl Registrar {
                             inlier_threshold_m: tau_m,
                             power_iterations: s.power_iterations,
                             refine_iterations: s.refine_iterations,
+                            degree_stride: s.degree_stride,
                         };
                         consistency::solve_with_scores(corr, &soa, &out.confidence, &params)
                     } else {

@@ -24,8 +24,8 @@ def test_defaults_register_the_demo_pair_within_thresholds(source, target, gt):
     assert r.voxel_auto and r.voxel_size_m > 0
 
 
-@pytest.mark.parametrize("method", ["geometric", "ransac"])
-def test_indoor_preset_both_methods(source, target, gt, method):
+@pytest.mark.parametrize("method", ["geometric", "ransac", "dfc"])
+def test_indoor_preset_every_method(source, target, gt, method):
     r = dfc.register(source, target, preset="indoor", method=method)
     assert r.verified, r.reason
     assert r.method == method
@@ -33,6 +33,20 @@ def test_indoor_preset_both_methods(source, target, gt, method):
     assert re < 5.0 and te < 0.10, (re, te)
     assert r.voxel_size_m == 0.05 and not r.voxel_auto
     assert r.inlier_threshold_m == pytest.approx(0.10)
+    assert (r.timings["network_ms"] > 0) == (method == "dfc")
+
+
+def test_dfc_with_an_explicit_model_file(source, target, gt):
+    # The shipped model as a file: the same result as the embedded copy.
+    model = REPO / "models" / "dfc_indoor.onnx"
+    a = dfc.register(source, target, preset="indoor", model=model)
+    b = dfc.register(source, target, preset="indoor", method="dfc")
+    assert a.method == "dfc"
+    np.testing.assert_array_equal(a.target_from_source, b.target_from_source)
+    c = dfc.register_correspondences(*a.correspondences, preset="indoor", model=str(model))
+    assert c.verified and c.method == "dfc"
+    re, te = pose_error(c.target_from_source, gt)
+    assert re < 5.0 and te < 0.10, (re, te)
 
 
 def test_result_fields(indoor):

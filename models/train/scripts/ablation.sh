@@ -5,10 +5,13 @@
 # (DFC-v1), spatial NMS of the seeds, the network's seeds with the learning-free solver's spatial
 # local sets (what the features add), and the other trained embeddings (ONNX files given).
 #
-#   models/train/scripts/ablation.sh OUT MODEL.onnx [NAME=OTHER.onnx ...] -- MANIFEST...
+#   models/train/scripts/ablation.sh OUT [NAME=OTHER.onnx ...] -- MANIFEST...
+#
+# The shipped variants use the shipped models (indoor or outdoor by tau); NAME=OTHER.onnx runs
+# that model on every pair (an indoor-trained alternative embedding, on KITTI too).
 set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/../../.." && pwd)
-OUT=$1; MODEL=$(realpath "$2"); shift 2
+OUT=$1; shift
 OTHERS=()
 while [[ "$1" != "--" ]]; do OTHERS+=("$1"); shift; done
 shift
@@ -29,11 +32,11 @@ run() { # name, then dfc eval flags
   done
 }
 MANIFESTS=("$@")
-run shipped --model "$MODEL"
-run eigenvector --model "$MODEL" --config "$OUT/eigenvector.toml"
-run seeds100 --model "$MODEL" --config "$OUT/seeds100.toml"
-run seeds500 --model "$MODEL" --config "$OUT/seeds500.toml"
-run no_icp --model "$MODEL" --no-refine
-run seed_nms --model "$MODEL" --config "$OUT/seed_nms.toml"
-run spatial_local_sets --model "$MODEL" --config "$OUT/spatial.toml"
+run shipped
+run eigenvector --config "$OUT/eigenvector.toml"
+run seeds100 --config "$OUT/seeds100.toml"
+run seeds500 --config "$OUT/seeds500.toml"
+run no_icp --no-refine
+run seed_nms --config "$OUT/seed_nms.toml"
+run spatial_local_sets --config "$OUT/spatial.toml"
 for o in "${OTHERS[@]}"; do run "${o%%=*}" --model "$(realpath "${o#*=}")"; done

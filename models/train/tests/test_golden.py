@@ -69,3 +69,23 @@ def test_knn_of_raw_metres_equals_knn_of_normalised():
     k = g["knn_index"].shape[1]
     ref = np.argsort(d, axis=1, kind="stable")[:, :k]
     assert (ref == g["knn_index"]).all()
+
+
+MODELS = GOLDEN.parent
+
+
+@pytest.mark.skipif(not (GOLDEN / "dfc_indoor_n500.npz").exists(), reason="no shipped model yet")
+def test_shipped_indoor_model_matches_its_golden():
+    from dfc_train.network import compatibility_degree
+    g = np.load(GOLDEN / "dfc_indoor_n500.npz")
+    meta = json.loads(str(g["meta"]))
+    model = MODELS / meta["onnx"]
+    assert sha256(model) == meta["onnx_sha256"], "the golden file was made with another model"
+    s = ort.InferenceSession(str(model), providers=["CPUExecutionProvider"])
+    corr = torch.from_numpy(g["corr"])[None]
+    tau = torch.tensor([float(g["tau"])])
+    f, c = s.run(["features", "confidence"], {
+        "correspondences": g["corr"][None], "tau_m": np.array([g["tau"]], np.float32),
+        "knn_index": g["knn_index"][None], "degree": compatibility_degree(corr, tau).numpy()})
+    assert np.abs(c[0] - g["confidence"]).max() < 1e-4
+    assert np.abs(f[0] - g["features"]).max() < 1e-4

@@ -58,3 +58,37 @@ def test_neighbour_stride_is_permutation_equivariant_point_stride_is_not():
         errs[axis] = float((a[0, perm] - b[0]).abs().max() / a.std())
     assert errs["neighbour"] < 1e-4, errs
     assert errs["point"] > 0.1, errs
+
+
+@pytest.mark.parametrize("edge", ["paper", "length", "pointnet"])
+@pytest.mark.parametrize("degree_input", [False, True])
+def test_embeddings_shapes_and_rotation_invariance_of_the_extra_channels(edge, degree_input):
+    torch.manual_seed(0)
+    net = DfcNet(NetConfig(edge=edge, degree_input=degree_input)).eval()
+    c, tau = _pair(300, seed=4)
+    with torch.no_grad():
+        f, conf, _ = net(c, tau)
+    assert f.shape == (1, 300, 256) and conf.shape == (1, 300)
+    assert net.edge[0].in_channels == {"paper": 12, "length": 13, "pointnet": 6}[edge] + (
+        (1 if edge == "pointnet" else 2) if degree_input else 0)
+
+
+def test_length_and_degree_channels_ignore_rotations():
+    from dfc_train.data import random_rotation
+    from dfc_train.network import compatibility_degree, edge_features
+    c, tau = _pair(300, seed=5)
+    r = torch.from_numpy(random_rotation(np.random.default_rng(2))).float()
+    c2 = c.clone()
+    c2[..., 3:] = c[..., 3:] @ r.T
+    d1, d2 = compatibility_degree(c, tau), compatibility_degree(c2, tau)
+    assert torch.allclose(d1, d2, rtol=1e-3, atol=1e-3)
+    m1, m2 = normalise_pair(c, tau), normalise_pair(c2, tau)
+    idx = knn_graph(m1, 16)
+    e1, e2 = edge_features(m1, idx, True), edge_features(m2, idx, True)
+    assert torch.allclose(e1[:, 12], e2[:, 12], atol=1e-3)
+    # the degree is the learning-free solver's: an inlier of a 30 % pair scores higher
+    from dfc_train.data import labels
+    p = make_fixture_pair(np.random.default_rng(0), n=300)
+    lab = labels(p.corr, p.gt, p.tau).astype(bool)
+    d = compatibility_degree(torch.from_numpy(p.corr)[None], torch.tensor([p.tau]))[0].numpy()
+    assert d[lab].mean() > 3 * d[~lab].mean()

@@ -38,8 +38,6 @@ pub fn run(cli: &Cli, args: &RegisterArgs) -> Result<u8> {
     let mut config = super::build_config(cli, &args.pipeline)?;
     if let Some(m) = &args.method {
         config.solver.method = super::parse_method(m)?;
-    } else if cli.config.is_none() && dfc_core::model::dfc_available(&config.model) {
-        config.solver.method = dfc_core::config::Method::Dfc;
     }
     let gt = args.gt.as_deref().map(read_gt).transpose()?;
     let registrar = Registrar::new(config)?;

@@ -173,6 +173,59 @@ impl SoaCorrespondences {
         out
     }
 
+    /// Estimated degrees from every `stride`-th column: `s_i ~ stride * sum_{j in J, j != i} c_ij`
+    /// with `J = {0, stride, 2 stride, ...}` (`stride <= 1`: the exact [`Self::degrees`]).
+    /// `N * N / stride` pairs instead of `N * N / 2`; deterministic whatever the thread count.
+    #[must_use]
+    pub fn degrees_sampled(&self, inv_sigma2: f32, stride: usize) -> Vec<f32> {
+        if stride <= 1 {
+            return self.degrees(inv_sigma2);
+        }
+        let cols = Self {
+            sx: self.sx.iter().step_by(stride).copied().collect(),
+            sy: self.sy.iter().step_by(stride).copied().collect(),
+            sz: self.sz.iter().step_by(stride).copied().collect(),
+            tx: self.tx.iter().step_by(stride).copied().collect(),
+            ty: self.ty.iter().step_by(stride).copied().collect(),
+            tz: self.tz.iter().step_by(stride).copied().collect(),
+        };
+        let n = self.len();
+        let mut out = vec![0.0f32; n];
+        out.par_chunks_mut(64).enumerate().for_each(|(b, chunk)| {
+            let mut row = vec![0.0f32; cols.len()];
+            for (o, d) in chunk.iter_mut().enumerate() {
+                let i = b * 64 + o;
+                let p = [self.sx[i], self.sy[i], self.sz[i], self.tx[i], self.ty[i], self.tz[i]];
+                simd_dispatch!(cols.cross_kernel(p, inv_sigma2, &mut row));
+                // Column i itself (c_ii = 1) when i is sampled.
+                let own = if i % stride == 0 { 1.0 } else { 0.0 };
+                *d = (sum_lanes(&row) - own) * stride as f32;
+            }
+        });
+        out
+    }
+
+    /// `c` between the correspondence `p` (source xyz, target xyz) and every one of `self`.
+    #[inline(always)]
+    fn cross_kernel(&self, p: [f32; 6], inv_sigma2: f32, out: &mut [f32]) {
+        let [px, py, pz, qx, qy, qz] = p;
+        let n = out.len();
+        let (sx, sy, sz) = (&self.sx[..n], &self.sy[..n], &self.sz[..n]);
+        let (tx, ty, tz) = (&self.tx[..n], &self.ty[..n], &self.tz[..n]);
+        for j in 0..n {
+            let dx = sx[j] - px;
+            let dy = sy[j] - py;
+            let dz = sz[j] - pz;
+            let ex = tx[j] - qx;
+            let ey = ty[j] - qy;
+            let ez = tz[j] - qz;
+            let a2 = dx * dx + dy * dy + dz * dz;
+            let b2 = ex * ex + ey * ey + ez * ez;
+            let d2 = (a2 + b2 - 2.0 * (a2 * b2).sqrt()).max(0.0);
+            out[j] = (1.0 - d2 * inv_sigma2).max(0.0);
+        }
+    }
+
     /// Row sums of the upper triangle for `rows`, and their column contributions. (Two
     /// vectorised passes per row; a fused single pass measured 4x slower: it did not vectorise.)
     #[inline(always)]
@@ -280,6 +333,26 @@ mod tests {
         let d1 =
             rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap().install(|| soa.degrees(100.0));
         assert_eq!(d, d1);
+    }
+
+    #[test]
+    fn sampled_degrees_estimate_the_exact_ones() {
+        let (c, _) = noisy_problem(5, 2000, 0.1);
+        let soa = SoaCorrespondences::new(&c);
+        let exact = soa.degrees(100.0);
+        assert_eq!(soa.degrees_sampled(100.0, 1), exact);
+        let est = soa.degrees_sampled(100.0, 4);
+        // The inliers (the first 10 %) keep the top ranks.
+        let mut order: Vec<usize> = (0..est.len()).collect();
+        order.sort_by(|&a, &b| est[b].total_cmp(&est[a]));
+        let top_inliers = order[..100].iter().filter(|&&i| i < 200).count();
+        assert!(top_inliers >= 95, "{top_inliers}");
+        let d1 = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap()
+            .install(|| soa.degrees_sampled(100.0, 4));
+        assert_eq!(est, d1);
     }
 
     #[test]

@@ -39,6 +39,8 @@ pub struct ConsistencyParams {
     pub power_iterations: usize,
     /// Reweighted refinement steps of the best hypothesis.
     pub refine_iterations: usize,
+    /// Seed scores from every `degree_stride`-th column only (1: the exact degrees).
+    pub degree_stride: usize,
 }
 
 /// Principal eigenvector of a symmetric non-negative `n x n` matrix (row-major) by power
@@ -78,7 +80,7 @@ pub fn solve(c: &Correspondences, p: &ConsistencyParams) -> Option<SolverResult>
     }
     let soa = SoaCorrespondences::new(c);
     let inv_sigma2 = (1.0 / (p.sigma_m * p.sigma_m)) as f32;
-    let scores = soa.degrees(inv_sigma2);
+    let scores = soa.degrees_sampled(inv_sigma2, p.degree_stride);
     solve_with_scores(c, &soa, &scores, p)
 }
 
@@ -176,9 +178,6 @@ pub fn top_k(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) {
     if k == 0 {
         return;
     }
-    if row.len() >= 2 * SAMPLE_STRIDE * k && top_k_sampled(row, k, top) {
-        return;
-    }
     // `top` is a binary min-heap under `weaker` (the entry to evict first at the root), so a
     // replacement costs O(log k). `floor` is the value a candidate must exceed: 0 until the heap
     // is full, then its minimum (an equal value cannot replace it: indices only grow, and ties go
@@ -206,32 +205,6 @@ pub fn top_k(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) {
             floor = offer(top, k, (v, (base + o) as u32));
         }
     }
-}
-
-/// Stride of the sample whose k-th largest value bounds a row's k-th largest from below.
-const SAMPLE_STRIDE: usize = 8;
-
-/// Exact top-k through a floor from a strided sample: the sample is a subset of the row, so its
-/// k-th largest positive value `f` is at most the row's k-th largest, and every entry of the
-/// row's top k is `>= f`. The entries `>= f` (about `SAMPLE_STRIDE * k` of them) are collected
-/// in one pass and the k best chosen among them (larger value, then lower index). Returns false,
-/// leaving `top` empty, when the sample has fewer than k positive values.
-fn top_k_sampled(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) -> bool {
-    let mut sample: Vec<f32> = row.iter().step_by(SAMPLE_STRIDE).copied().filter(|&v| v > 0.0).collect();
-    if sample.len() < k {
-        return false;
-    }
-    let (_, &mut floor, _) = sample.select_nth_unstable_by(k - 1, |a, b| b.total_cmp(a));
-    for (i, &v) in row.iter().enumerate() {
-        if v >= floor {
-            top.push((v, i as u32));
-        }
-    }
-    if top.len() > k {
-        top.select_nth_unstable_by(k - 1, |a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
-        top.truncate(k);
-    }
-    true
 }
 
 /// Adds `e` to the heap (replacing the root when full); returns the new floor.
@@ -371,6 +344,7 @@ pub(crate) mod tests {
             inlier_threshold_m: tau,
             power_iterations: 20,
             refine_iterations: 20,
+            degree_stride: 1,
         }
     }
 

@@ -114,16 +114,30 @@ pub fn solve_traced(
     let soa = SoaCorrespondences::new(c);
     let tau2 = (p.inlier_threshold_m * p.inlier_threshold_m) as f32;
 
+    // Seeds x all similarities as one matrix product (faer, blocked: compute-bound, where a dot
+    // product per pair streams the whole feature matrix once per seed).
+    let all = faer::MatRef::from_row_major_slice(features, n, dim);
+    let fs = faer::Mat::<f32>::from_fn(seeds.len(), dim, |r, c| features[seeds[r] as usize * dim + c]);
+    let mut sims = faer::Mat::<f32>::zeros(seeds.len(), n);
+    faer::linalg::matmul::matmul(
+        sims.as_mut(),
+        faer::Accum::Replace,
+        fs.as_ref(),
+        all.transpose(),
+        1.0f32,
+        faer::Par::Seq,
+    );
+
     type PerSeed = (Vec<u32>, Vec<f64>, Option<Transform>, usize, f64);
     let per_seed: Vec<PerSeed> = seeds
         .par_iter()
+        .enumerate()
         .map_init(
             || (vec![0.0f32; n], Vec::with_capacity(k + 1)),
-            |(sim, top), &s| {
-                let fs = row(s as usize);
+            |(sim, top), (r, &s)| {
                 for (j, out) in sim.iter_mut().enumerate() {
                     // dot + 2 > 0 keeps top_k's "positive values only" rule out of the way.
-                    *out = dot_lanes(fs, row(j)) + 2.0;
+                    *out = sims[(r, j)] + 2.0;
                 }
                 sim[s as usize] = 0.0;
                 top_k(sim, k, top);
@@ -167,6 +181,7 @@ pub fn solve_traced(
         inlier_threshold_m: p.inlier_threshold_m,
         power_iterations: p.power_iterations,
         refine_iterations: p.refine_iterations,
+        degree_stride: 1,
     };
     let (t, count, _) =
         super::consistency::refine(c, &soa, winner, per_seed[best].3, per_seed[best].4, &params);
