@@ -221,6 +221,14 @@ fn network(c: &mut Criterion) {
     g.throughput(Throughput::Elements(5000));
     g.bench_function("knn_graph_6d_n5000", |b| b.iter(|| knn_graph(black_box(&rows), 16).unwrap()));
     g.bench_function("forward_n5000", |b| b.iter(|| model.run(black_box(&rows), 0.1).unwrap()));
+    for n in [1000usize, 10_000] {
+        let c = synthetic(n, 0.05, 3);
+        let r: Vec<[f32; 6]> =
+            c.source.iter().zip(&c.target).map(|(a, b)| [a[0], a[1], a[2], b[0], b[1], b[2]]).collect();
+        g.throughput(Throughput::Elements(n as u64));
+        g.bench_function(format!("forward_n{n}"), |b| b.iter(|| model.run(black_box(&r), 0.1).unwrap()));
+    }
+    g.throughput(Throughput::Elements(5000));
     let out = model.run(&rows, 0.1).unwrap();
     let p = DfmParams {
         num_seeds: 200,
