@@ -36,8 +36,13 @@ pub fn to_py(err: Error, context: Context) -> PyErr {
         Error::Io { path, error } => {
             let message = format!("cannot access the file ({error})");
             let filename = path.display().to_string();
-            match error.raw_os_error() {
-                // OSError(errno, strerror, filename) picks the subclass (FileNotFoundError, ...).
+            // OSError(errno, strerror, filename) picks the subclass (FileNotFoundError, ...). An
+            // error made from a kind alone (a missing model file) has no errno: ENOENT (2, on
+            // every platform) for "not found".
+            let errno = error
+                .raw_os_error()
+                .or_else(|| (error.kind() == std::io::ErrorKind::NotFound).then_some(2));
+            match errno {
                 Some(errno) => PyOSError::new_err((errno, message, filename)),
                 None => PyOSError::new_err(format!("{message}: {filename}")),
             }

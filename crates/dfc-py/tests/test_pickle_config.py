@@ -25,7 +25,7 @@ def test_registration_pickles_exactly(indoor):
 
 def test_config_defaults_are_visible():
     d = dfc.Config().to_dict()
-    assert set(d) == {"seed", "preprocess", "features", "matching", "solver", "verify", "refine"}
+    assert set(d) == {"seed", "preprocess", "features", "matching", "solver", "verify", "refine", "model"}
     assert d["preprocess"] == {"voxel_size_m": None, "auto_voxel_target_points": 20000, "min_points": 30}
     assert d["solver"]["method"] == "geometric" and d["solver"]["num_seeds"] == 200 and d["solver"]["k"] == 40
     assert d["verify"] == {"inlier_threshold_m": None, "min_inliers": 12}
