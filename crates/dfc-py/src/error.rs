@@ -39,9 +39,8 @@ pub fn to_py(err: Error, context: Context) -> PyErr {
             // OSError(errno, strerror, filename) picks the subclass (FileNotFoundError, ...). An
             // error made from a kind alone (a missing model file) has no errno: ENOENT (2, on
             // every platform) for "not found".
-            let errno = error
-                .raw_os_error()
-                .or_else(|| (error.kind() == std::io::ErrorKind::NotFound).then_some(2));
+            let errno =
+                error.raw_os_error().or_else(|| (error.kind() == std::io::ErrorKind::NotFound).then_some(2));
             match errno {
                 Some(errno) => PyOSError::new_err((errno, message, filename)),
                 None => PyOSError::new_err(format!("{message}: {filename}")),

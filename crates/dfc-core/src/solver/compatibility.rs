@@ -196,34 +196,15 @@ impl SoaCorrespondences {
             for (o, d) in chunk.iter_mut().enumerate() {
                 let i = b * 64 + o;
                 let p = [self.sx[i], self.sy[i], self.sz[i], self.tx[i], self.ty[i], self.tz[i]];
-                simd_dispatch!(cols.cross_kernel(p, inv_sigma2, &mut row));
+                // In a closure of its own: the macro returns from its enclosing function.
+                let fill = |row: &mut [f32]| simd_dispatch!(cols.cross_kernel(p, 0, inv_sigma2, row));
+                fill(&mut row);
                 // Column i itself (c_ii = 1) when i is sampled.
                 let own = if i % stride == 0 { 1.0 } else { 0.0 };
                 *d = (sum_lanes(&row) - own) * stride as f32;
             }
         });
         out
-    }
-
-    /// `c` between the correspondence `p` (source xyz, target xyz) and every one of `self`.
-    #[inline(always)]
-    fn cross_kernel(&self, p: [f32; 6], inv_sigma2: f32, out: &mut [f32]) {
-        let [px, py, pz, qx, qy, qz] = p;
-        let n = out.len();
-        let (sx, sy, sz) = (&self.sx[..n], &self.sy[..n], &self.sz[..n]);
-        let (tx, ty, tz) = (&self.tx[..n], &self.ty[..n], &self.tz[..n]);
-        for j in 0..n {
-            let dx = sx[j] - px;
-            let dy = sy[j] - py;
-            let dz = sz[j] - pz;
-            let ex = tx[j] - qx;
-            let ey = ty[j] - qy;
-            let ez = tz[j] - qz;
-            let a2 = dx * dx + dy * dy + dz * dz;
-            let b2 = ex * ex + ey * ey + ez * ez;
-            let d2 = (a2 + b2 - 2.0 * (a2 * b2).sqrt()).max(0.0);
-            out[j] = (1.0 - d2 * inv_sigma2).max(0.0);
-        }
     }
 
     /// Row sums of the upper triangle for `rows`, and their column contributions. (Two
@@ -251,8 +232,15 @@ impl SoaCorrespondences {
 
     #[inline(always)]
     fn row_kernel(&self, i: usize, start: usize, inv_sigma2: f32, out: &mut [f32]) {
-        let (px, py, pz) = (self.sx[i], self.sy[i], self.sz[i]);
-        let (qx, qy, qz) = (self.tx[i], self.ty[i], self.tz[i]);
+        let p = [self.sx[i], self.sy[i], self.sz[i], self.tx[i], self.ty[i], self.tz[i]];
+        self.cross_kernel(p, start, inv_sigma2, out);
+    }
+
+    /// `c` between the correspondence `p` (source xyz, target xyz) and `self[start..start +
+    /// out.len()]`: the one copy of the pair formula that every vectorised loop uses.
+    #[inline(always)]
+    fn cross_kernel(&self, p: [f32; 6], start: usize, inv_sigma2: f32, out: &mut [f32]) {
+        let [px, py, pz, qx, qy, qz] = p;
         let end = start + out.len();
         let (sx, sy, sz) = (&self.sx[start..end], &self.sy[start..end], &self.sz[start..end]);
         let (tx, ty, tz) = (&self.tx[start..end], &self.ty[start..end], &self.tz[start..end]);
@@ -342,6 +330,10 @@ mod tests {
         let exact = soa.degrees(100.0);
         assert_eq!(soa.degrees_sampled(100.0, 1), exact);
         let est = soa.degrees_sampled(100.0, 4);
+        // An estimate, not zeros: within 25 % of the exact degree for the inliers.
+        for i in 0..200 {
+            assert!((est[i] - exact[i]).abs() < 0.25 * exact[i], "{i}: {} vs {}", est[i], exact[i]);
+        }
         // The inliers (the first 10 %) keep the top ranks.
         let mut order: Vec<usize> = (0..est.len()).collect();
         order.sort_by(|&a, &b| est[b].total_cmp(&est[a]));
