@@ -10,7 +10,9 @@ For every pair of the manifest (paths relative to the manifest's folder), with v
    ransac_n=3, checkers edge length 0.9 and distance 1.5v,
    ``RANSACConvergenceCriteria(100000, 0.999)`` (method ``open3d-ransac-100k``) and, with
    ``--ransac-4m``, ``RANSACConvergenceCriteria(4000000, 0.9999)`` (``open3d-ransac-4m``), each
-   after ``o3d.utility.random.seed(seed)``.
+   after ``o3d.utility.random.seed(seed)``; with ``--fgr`` also
+   ``registration_fgr_based_on_feature_matching`` (``open3d-fgr``: maximum correspondence
+   distance 0.5v, as in Open3D's global-registration tutorial).
    ``time`` is RANSAC alone ("features in, pose out": matching included, loading and FPFH
    excluded); ``total`` adds load + voxel + normals + FPFH of both clouds.
 2. dfc, if ``--dfc BINARY`` is given: ``BINARY eval MANIFEST --json --methods geometric,ransac``,
@@ -27,7 +29,7 @@ result.
 Usage::
 
     .venv-bench/bin/python scripts/compare_open3d.py /work/shared/data/real/pairs.tsv \\
-        [--dfc target/release/dfc] [--ransac-4m] [--seeds 0,1,2] [--datasets 3dmatch,kitti] \\
+        [--dfc target/release/dfc] [--ransac-4m] [--fgr] [--seeds 0,1,2] [--datasets 3dmatch,kitti] \\
         [--limit N] [--threads 2] [--json out.json]
 """
 
@@ -48,6 +50,7 @@ import numpy as np
 
 O3D_100K = "open3d-ransac-100k"
 O3D_4M = "open3d-ransac-4m"
+O3D_FGR = "open3d-fgr"
 
 
 @dataclass
@@ -131,8 +134,8 @@ def pose_errors(est: np.ndarray, gt: np.ndarray) -> tuple[float, float]:
     return re, te
 
 
-def run_open3d(o3d, pairs: list[Pair], seeds: list[int], ransac_4m: bool) -> list[Result]:
-    """Open3D FPFH + RANSAC on every pair; one result per (pair, method, seed)."""
+def run_open3d(o3d, pairs: list[Pair], seeds: list[int], ransac_4m: bool, fgr: bool = False) -> list[Result]:
+    """Open3D FPFH + RANSAC (and FGR) on every pair; one result per (pair, method, seed)."""
     reg = o3d.pipelines.registration
     results = []
     for k, p in enumerate(pairs, start=1):
@@ -157,7 +160,7 @@ def run_open3d(o3d, pairs: list[Pair], seeds: list[int], ransac_4m: bool) -> lis
             t_feat = time.perf_counter() - t1
         except Exception as exc:  # a broken pair must not stop the comparison
             print(f"[{k}/{len(pairs)}] {p.name}: Open3D failed: {exc}", file=sys.stderr)
-            for method in [O3D_100K] + ([O3D_4M] if ransac_4m else []):
+            for method in [O3D_100K] + ([O3D_4M] if ransac_4m else []) + ([O3D_FGR] if fgr else []):
                 for seed in seeds:
                     results.append(Result(p.name, p.dataset, method, False, None, None, None, None, seed,
                                           {"error": str(exc)}))
@@ -187,6 +190,25 @@ def run_open3d(o3d, pairs: list[Pair], seeds: list[int], ransac_4m: bool) -> lis
                       f"{'ok ' if ok else 'FAIL'} RE {re:.3f} deg TE {te:.4f} m "
                       f"ransac {t_ransac:.3f} s (load {t_load:.3f} s, features {t_feat:.3f} s)",
                       file=sys.stderr)
+        if fgr:
+            # FGR (Zhou et al. 2016) with the settings of Open3D's global-registration tutorial:
+            # maximum correspondence distance 0.5 voxel, the rest Open3D's defaults. Deterministic:
+            # one result (seed None), timed alone like RANSAC.
+            t2 = time.perf_counter()
+            res = reg.registration_fgr_based_on_feature_matching(
+                downs[0], downs[1], feats[0], feats[1],
+                reg.FastGlobalRegistrationOption(maximum_correspondence_distance=0.5 * v))
+            t_fgr = time.perf_counter() - t2
+            est = np.asarray(res.transformation)
+            re, te = pose_errors(est, p.gt)
+            ok = re < p.re_max_deg and te < p.te_max_m
+            for seed in seeds:  # the same result under every seed, so the tables line up
+                results.append(Result(
+                    p.name, p.dataset, O3D_FGR, ok, re, te, t_fgr, t_load + t_feat + t_fgr, seed,
+                    {"load_s": t_load, "features_s": t_feat, "fitness": res.fitness,
+                     "transformation": est.tolist()}))
+            print(f"[{k}/{len(pairs)}] {p.name} {O3D_FGR}: {'ok ' if ok else 'FAIL'} RE {re:.3f} deg "
+                  f"TE {te:.4f} m fgr {t_fgr:.3f} s", file=sys.stderr)
     return results
 
 
@@ -340,6 +362,8 @@ def main() -> int:
     parser.add_argument("--no-open3d", action="store_true", help="skip Open3D (dfc only)")
     parser.add_argument("--ransac-4m", action="store_true",
                         help="also run RANSACConvergenceCriteria(4000000, 0.9999)")
+    parser.add_argument("--fgr", action="store_true",
+                        help="also run Open3D's FGR (maximum correspondence distance 0.5 voxel)")
     parser.add_argument("--seeds", default="0", help="comma-separated Open3D RANSAC seeds (default 0)")
     parser.add_argument("--datasets", help="comma-separated dataset labels to keep")
     parser.add_argument("--limit", type=int, help="keep at most N pairs per dataset")
@@ -373,8 +397,8 @@ def main() -> int:
         import open3d as o3d
 
         o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
-        methods += [O3D_100K] + ([O3D_4M] if args.ransac_4m else [])
-        results += run_open3d(o3d, pairs, seeds, args.ransac_4m)
+        methods += [O3D_100K] + ([O3D_4M] if args.ransac_4m else []) + ([O3D_FGR] if args.fgr else [])
+        results += run_open3d(o3d, pairs, seeds, args.ransac_4m, args.fgr)
 
     dfc_info = None
     if args.dfc:

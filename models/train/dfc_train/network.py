@@ -38,7 +38,11 @@ class NetConfig:
 
     #: Neighbours per correspondence in the 6-D kNN graph (itself included). Even.
     k: int = 16
-    #: Axis the stride between scale layers 2 and 3 runs over: "neighbour" or "point".
+    #: Where the scale layers run and what the stride between scales 2 and 3 is:
+    #: "neighbour": on every edge, scale 3 on the K/2 nearest (the first shipped models);
+    #: "graph": on points after EdgeConv's max over the K neighbours, scale 3 on scale 2
+    #: max-pooled over each point's K/2 nearest graph neighbours (a coarser scale; 3x fewer MACs);
+    #: "point": on points, stride over the correspondence axis (order-dependent; for tests only).
     stride_axis: str = "neighbour"
     #: Output feature width.
     feature_dim: int = 256
@@ -112,6 +116,17 @@ def edge_features(m: torch.Tensor, idx: torch.Tensor, length: bool = False,
     return e.permute(0, 3, 1, 2)
 
 
+def graph_max_pool(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """x [B, C, N], idx [B, N, K'] -> [B, C, N]: per point, the channel-wise max of x over its
+    K' graph neighbours (itself included: idx[:, i, 0] == i)."""
+    b, c, n = x.shape
+    k = idx.shape[-1]
+    rows = x.transpose(1, 2)  # [B, N, C]
+    flat = idx.reshape(b, n * k, 1).expand(b, n * k, c)
+    nb = torch.gather(rows, 1, flat).reshape(b, n, k, c)
+    return nb.amax(dim=2).transpose(1, 2)
+
+
 def _conv2d(cin: int, cout: int) -> nn.Sequential:
     return nn.Sequential(nn.Conv2d(cin, cout, 1, bias=False), nn.BatchNorm2d(cout), nn.ReLU())
 
@@ -128,8 +143,8 @@ class DfcNet(nn.Module):
         self.cfg = cfg or NetConfig()
         if self.cfg.k % 2 or self.cfg.k < 2:
             raise ValueError(f"k must be even and >= 2, got {self.cfg.k}")
-        if self.cfg.stride_axis not in ("neighbour", "point"):
-            raise ValueError(f"stride_axis must be 'neighbour' or 'point', got {self.cfg.stride_axis!r}")
+        if self.cfg.stride_axis not in ("neighbour", "graph", "point"):
+            raise ValueError(f"stride_axis must be 'neighbour', 'graph' or 'point', got {self.cfg.stride_axis!r}")
         if self.cfg.edge not in ("paper", "length", "pointnet"):
             raise ValueError(f"edge must be 'paper', 'length' or 'pointnet', got {self.cfg.edge!r}")
         conv = _conv2d if self.cfg.stride_axis == "neighbour" else _conv1d
@@ -173,6 +188,12 @@ class DfcNet(nn.Module):
             s2 = self.scale2(s1)
             s3 = self.scale3(s2[:, :, :, : self.cfg.k // 2])  # stride 2: the K/2 nearest
             merged = torch.cat([s1.amax(dim=3), s2.amax(dim=3), s3.amax(dim=3)], dim=1)
+        elif self.cfg.stride_axis == "graph":
+            g = e.amax(dim=3)  # [B, 64, N]: EdgeConv, max over the K neighbours
+            s1 = self.scale1(g)
+            s2 = self.scale2(s1)
+            s3 = self.scale3(graph_max_pool(s2, idx[:, :, : self.cfg.k // 2]))
+            merged = torch.cat([s1, s2, s3], dim=1)
         else:
             g = e.amax(dim=3)  # [B, 64, N]
             s1 = self.scale1(g)

@@ -70,12 +70,12 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--k", type=int, default=16, help="neighbours of the 6-D kNN graph")
-    ap.add_argument("--stride-axis", default="neighbour", choices=["neighbour", "point"])
+    ap.add_argument("--stride-axis", default="neighbour", choices=["neighbour", "graph", "point"])
     ap.add_argument("--edge", default="paper", choices=["paper", "length", "pointnet"],
                     help="edge embedding (see network.NetConfig.edge)")
     ap.add_argument("--degree-input", action="store_true", help="the compatibility-degree channels (NetConfig.degree_input)")
     ap.add_argument("--init", default="", help="start from this checkpoint's weights (a new run); input channels "
-                    "the checkpoint lacks start at zero")
+                    "the checkpoint lacks start at zero, per-edge 1x1 convolutions become per-point ones")
     ap.add_argument("--weights", default="power", choices=["power", "eigh"])
     ap.add_argument("--no-augment", action="store_true")
     ap.add_argument("--max-corr", type=int, default=0,
@@ -98,6 +98,8 @@ def main(argv: list[str] | None = None) -> None:
         ck = torch.load(a.init, map_location="cpu", weights_only=False)
         own = net.state_dict()
         for name, w in ck["model"].items():
+            if name in own and w.ndim == 4 and own[name].ndim == 3 and w.shape[3] == 1:
+                w = w[..., 0]  # a per-edge 1x1 Conv2d into a per-point 1x1 Conv1d (stride_axis="graph")
             if name in own and own[name].shape != w.shape and own[name].ndim == w.ndim >= 2 \
                     and own[name].shape[0] == w.shape[0] and own[name].shape[1] > w.shape[1]:
                 padded = torch.zeros_like(own[name])

@@ -20,7 +20,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from dfc_train.data import make_fixture_pair  # noqa: E402
 from dfc_train.export import export_onnx  # noqa: E402
-from dfc_train.network import DfcNet, NetConfig, knn_graph, normalise_pair  # noqa: E402
+from dfc_train.network import DfcNet, NetConfig, compatibility_degree, knn_graph, normalise_pair  # noqa: E402
 
 
 def best(fn, repeats):
@@ -38,15 +38,19 @@ def main():
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--ks", default="16,20")
+    ap.add_argument("--stride-axes", default="neighbour", help="comma-separated NetConfig.stride_axis values")
+    ap.add_argument("--shipped", action="store_true",
+                    help="the shipped models' embedding (edge='length', degree_input=True)")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     print(f"load average {os.getloadavg()}, threads {a.threads}, torch {torch.__version__}, ort {ort.__version__}")
     tmp = Path(tempfile.mkdtemp())
-    for k in [int(s) for s in a.ks.split(",")]:
+    for sa, k in [(sa, int(s)) for sa in a.stride_axes.split(",") for s in a.ks.split(",")]:
         torch.manual_seed(0)
-        net = DfcNet(NetConfig(k=k)).eval()
-        p_in = export_onnx(net, tmp / f"in{k}.onnx")
-        p_ex = export_onnx(net, tmp / f"ex{k}.onnx", knn_input=True)
+        extra = {"edge": "length", "degree_input": True} if a.shipped else {}
+        net = DfcNet(NetConfig(k=k, stride_axis=sa, **extra)).eval()
+        p_in = export_onnx(net, tmp / f"in{sa}{k}.onnx")
+        p_ex = export_onnx(net, tmp / f"ex{sa}{k}.onnx", knn_input=True)
         so = ort.SessionOptions()
         so.intra_op_num_threads = a.threads
         s_in = ort.InferenceSession(str(p_in), so, providers=["CPUExecutionProvider"])
@@ -60,10 +64,12 @@ def main():
                 t_knn = best(lambda: knn_graph(normalise_pair(c, tau), k), a.repeats)
                 t_torch = best(lambda: net(c, tau), a.repeats)
             feeds = {"correspondences": pr.corr[None], "tau_m": np.array([pr.tau], np.float32)}
+            if net.cfg.degree_input:
+                feeds["degree"] = compatibility_degree(c, tau).numpy()
             t_in = best(lambda: s_in.run(None, feeds), a.repeats)
             feeds_ex = dict(feeds, knn_index=idx.numpy())
             t_ex = best(lambda: s_ex.run(None, feeds_ex), a.repeats)
-            print(f"k={k} N={n}: torch knn {t_knn:.1f} ms, torch forward {t_torch:.1f} ms, "
+            print(f"{sa} k={k} N={n}: torch knn {t_knn:.1f} ms, torch forward {t_torch:.1f} ms, "
                   f"ORT (kNN inside) {t_in:.1f} ms, ORT (knn_index input) {t_ex:.1f} ms", flush=True)
 
 

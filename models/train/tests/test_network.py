@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from dfc_train.data import make_fixture_pair
-from dfc_train.network import DfcNet, NetConfig, knn_graph, normalise_pair
+from dfc_train.network import DfcNet, NetConfig, graph_max_pool, knn_graph, normalise_pair
 
 
 def _pair(n, seed=0):
@@ -43,12 +43,12 @@ def test_normalisation_invariant_to_rigid_motion_of_one_side():
     assert torch.allclose(normalise_pair(c, tau), normalise_pair(c2, tau), atol=1e-4)
 
 
-def test_neighbour_stride_is_permutation_equivariant_point_stride_is_not():
+def test_neighbour_and_graph_strides_are_permutation_equivariant_point_stride_is_not():
     # The measurement behind the stride-axis choice (ARCHITECTURE-NOTES.md).
     c, tau = _pair(400, seed=3)
     perm = torch.from_numpy(np.random.default_rng(1).permutation(400))
     errs = {}
-    for axis in ("neighbour", "point"):
+    for axis in ("neighbour", "graph", "point"):
         torch.manual_seed(0)
         net = DfcNet(NetConfig(stride_axis=axis)).eval()
         with torch.no_grad():
@@ -57,7 +57,17 @@ def test_neighbour_stride_is_permutation_equivariant_point_stride_is_not():
         # the largest change of a logit, relative to the spread of the logits
         errs[axis] = float((a[0, perm] - b[0]).abs().max() / a.std())
     assert errs["neighbour"] < 1e-4, errs
+    assert errs["graph"] < 1e-4, errs
     assert errs["point"] > 0.1, errs
+
+
+def test_graph_max_pool_is_the_max_over_neighbours():
+    x = torch.randn(1, 5, 7)
+    idx = torch.tensor([[[i, (i + 1) % 7, (i + 3) % 7] for i in range(7)]])
+    got = graph_max_pool(x, idx)
+    for i in range(7):
+        want = x[0, :, idx[0, i]].amax(dim=1)
+        assert torch.equal(got[0, :, i], want)
 
 
 @pytest.mark.parametrize("edge", ["paper", "length", "pointnet"])

@@ -154,6 +154,11 @@ impl SoaCorrespondences {
     /// vectors are added in block order, so the result does not depend on the thread count.
     #[must_use]
     pub fn degrees(&self, inv_sigma2: f32) -> Vec<f32> {
+        self.degrees_with(inv_sigma2, wide_degrees())
+    }
+
+    /// [`Self::degrees`], with the AVX-512 kernel (`wide`, only where the CPU has it) or without.
+    fn degrees_with(&self, inv_sigma2: f32, wide: bool) -> Vec<f32> {
         const ROWS: usize = 64;
         let n = self.len();
         let blocks = n.div_ceil(ROWS);
@@ -161,7 +166,7 @@ impl SoaCorrespondences {
             .into_par_iter()
             .map(|b| {
                 let rows = (b * ROWS)..((b + 1) * ROWS).min(n);
-                simd_dispatch!(self.degree_block(rows, inv_sigma2))
+                simd_dispatch!(self.degree_block(rows, inv_sigma2, wide))
             })
             .collect();
         let mut out = vec![0.0f32; n];
@@ -207,15 +212,62 @@ impl SoaCorrespondences {
         out
     }
 
+    /// Estimated degrees ([`Self::degrees_sampled`] with `stride`), then the exact degree of the
+    /// `candidates` largest estimates (ties to the lower index): the ranking at the top, where
+    /// seeds are chosen, is exact, for `N * N / stride + candidates * N` pairs instead of
+    /// `N * N / 2`. The others keep their estimates. Deterministic whatever the thread count.
+    #[must_use]
+    pub fn degrees_reranked(&self, inv_sigma2: f32, stride: usize, candidates: usize) -> Vec<f32> {
+        let n = self.len();
+        if stride <= 1 || candidates >= n / 2 {
+            return self.degrees(inv_sigma2);
+        }
+        let mut out = self.degrees_sampled(inv_sigma2, stride);
+        let mut order: Vec<u32> = (0..n as u32).collect();
+        let by_estimate = |a: &u32, b: &u32| out[*b as usize].total_cmp(&out[*a as usize]).then(a.cmp(b));
+        if candidates > 0 {
+            order.select_nth_unstable_by(candidates - 1, by_estimate);
+        }
+        order.truncate(candidates);
+        let exact: Vec<f32> = order
+            .par_iter()
+            .map_init(
+                || vec![0.0f32; n],
+                |row, &i| {
+                    self.row_from(i as usize, 0, inv_sigma2, row);
+                    // c_ii = 1 is in the row: take it out.
+                    sum_lanes(row) - 1.0
+                },
+            )
+            .collect();
+        for (&i, d) in order.iter().zip(exact) {
+            out[i as usize] = d;
+        }
+        out
+    }
+
     /// Row sums of the upper triangle for `rows`, and their column contributions. (Two
     /// vectorised passes per row; a fused single pass measured 4x slower: it did not vectorise.)
     #[inline(always)]
-    fn degree_block(&self, rows: std::ops::Range<usize>, inv_sigma2: f32) -> Vec<f32> {
+    fn degree_block(&self, rows: std::ops::Range<usize>, inv_sigma2: f32, wide: bool) -> Vec<f32> {
         let n = self.len();
         let mut acc = vec![0.0f32; n];
         let mut row = vec![0.0f32; n];
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = wide;
         for i in rows {
             let tail = &mut row[i + 1..];
+            #[cfg(target_arch = "x86_64")]
+            if wide {
+                let p = [self.sx[i], self.sy[i], self.sz[i], self.tx[i], self.ty[i], self.tz[i]];
+                // SAFETY: `wide` is only true when the CPU supports AVX-512F (`wide_degrees`).
+                #[allow(unsafe_code)]
+                unsafe {
+                    avx512::cross_accumulate(self, p, i + 1, inv_sigma2, tail, &mut acc[i + 1..]);
+                }
+                acc[i] += sum_lanes(tail);
+                continue;
+            }
             self.row_kernel(i, i + 1, inv_sigma2, tail);
             acc[i] += sum_lanes(tail);
             for (a, v) in acc[i + 1..].iter_mut().zip(tail.iter()) {
@@ -255,6 +307,87 @@ impl SoaCorrespondences {
             let b2 = ex * ex + ey * ey + ez * ez;
             let d2 = (a2 + b2 - 2.0 * (a2 * b2).sqrt()).max(0.0);
             out[j] = (1.0 - d2 * inv_sigma2).max(0.0);
+        }
+    }
+}
+
+/// Whether the degrees use the AVX-512 kernel: the CPU has AVX-512F, and `DFC_NO_AVX512` is unset
+/// (for measuring the portable path; both give bit-identical results).
+fn wide_degrees() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        static WIDE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+        *WIDE.get_or_init(|| {
+            std::arch::is_x86_feature_detected!("avx512f") && std::env::var_os("DFC_NO_AVX512").is_none()
+        })
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    false
+}
+
+/// The pair formula of `cross_kernel` in explicit 16-lane AVX-512 (LLVM keeps 256-bit vectors
+/// when it vectorises the portable loop), fused with the column accumulation of `degree_block`.
+/// Every output lane performs the same IEEE operations in the same order as the portable loop
+/// (no FMA), so results are bit-identical to it.
+#[cfg(target_arch = "x86_64")]
+#[allow(unsafe_code)]
+mod avx512 {
+    use super::SoaCorrespondences;
+    use std::arch::x86_64::{
+        __m512, __mmask16, _mm512_add_ps, _mm512_mask_storeu_ps, _mm512_maskz_loadu_ps, _mm512_max_ps,
+        _mm512_mul_ps, _mm512_set1_ps, _mm512_setzero_ps, _mm512_sqrt_ps, _mm512_sub_ps,
+    };
+
+    /// `out[j] = c(p, self[start + j])` and `acc[j] += out[j]` for every `j < out.len()`
+    /// (`acc.len() >= out.len()`).
+    ///
+    /// # Safety
+    /// The CPU must support AVX-512F.
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn cross_accumulate(
+        s: &SoaCorrespondences,
+        p: [f32; 6],
+        start: usize,
+        inv_sigma2: f32,
+        out: &mut [f32],
+        acc: &mut [f32],
+    ) {
+        let len = out.len();
+        assert!(acc.len() >= len && start + len <= s.len());
+        let [px, py, pz, qx, qy, qz] = p.map(|v| _mm512_set1_ps(v));
+        let (zero, one, two, inv) =
+            (_mm512_setzero_ps(), _mm512_set1_ps(1.0), _mm512_set1_ps(2.0), _mm512_set1_ps(inv_sigma2));
+        let cols = [&s.sx, &s.sy, &s.sz, &s.tx, &s.ty, &s.tz].map(|v| v[start..start + len].as_ptr());
+        let mut j = 0;
+        while j < len {
+            let m: __mmask16 = if len - j >= 16 { 0xffff } else { (1u16 << (len - j)) - 1 };
+            // SAFETY: the mask covers only lanes j..min(j + 16, len), inside every slice.
+            let ld = |ptr: *const f32| -> __m512 { unsafe { _mm512_maskz_loadu_ps(m, ptr.add(j)) } };
+            let dx = _mm512_sub_ps(ld(cols[0]), px);
+            let dy = _mm512_sub_ps(ld(cols[1]), py);
+            let dz = _mm512_sub_ps(ld(cols[2]), pz);
+            let ex = _mm512_sub_ps(ld(cols[3]), qx);
+            let ey = _mm512_sub_ps(ld(cols[4]), qy);
+            let ez = _mm512_sub_ps(ld(cols[5]), qz);
+            let a2 = _mm512_add_ps(
+                _mm512_add_ps(_mm512_mul_ps(dx, dx), _mm512_mul_ps(dy, dy)),
+                _mm512_mul_ps(dz, dz),
+            );
+            let b2 = _mm512_add_ps(
+                _mm512_add_ps(_mm512_mul_ps(ex, ex), _mm512_mul_ps(ey, ey)),
+                _mm512_mul_ps(ez, ez),
+            );
+            let root = _mm512_sqrt_ps(_mm512_mul_ps(a2, b2));
+            // max(x, 0) returns 0 for a NaN x, as f32::max does.
+            let d2 = _mm512_max_ps(_mm512_sub_ps(_mm512_add_ps(a2, b2), _mm512_mul_ps(two, root)), zero);
+            let c = _mm512_max_ps(_mm512_sub_ps(one, _mm512_mul_ps(d2, inv)), zero);
+            // SAFETY: as for the loads.
+            unsafe {
+                let a = _mm512_add_ps(_mm512_maskz_loadu_ps(m, acc.as_ptr().add(j)), c);
+                _mm512_mask_storeu_ps(out.as_mut_ptr().add(j), m, c);
+                _mm512_mask_storeu_ps(acc.as_mut_ptr().add(j), m, a);
+            }
+            j += 16;
         }
     }
 }
@@ -321,6 +454,19 @@ mod tests {
         let d1 =
             rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap().install(|| soa.degrees(100.0));
         assert_eq!(d, d1);
+    }
+
+    #[test]
+    fn avx512_degrees_are_bit_identical_to_the_portable_ones() {
+        // 701 rows: a tail of every length below 16 occurs among the rows' upper triangles.
+        let (c, _) = noisy_problem(9, 701, 0.2);
+        let soa = SoaCorrespondences::new(&c);
+        let portable = soa.degrees_with(100.0, false);
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            assert_eq!(soa.degrees_with(100.0, true), portable);
+        }
+        assert_eq!(soa.degrees(100.0), portable);
     }
 
     #[test]

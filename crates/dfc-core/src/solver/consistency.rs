@@ -39,7 +39,8 @@ pub struct ConsistencyParams {
     pub power_iterations: usize,
     /// Reweighted refinement steps of the best hypothesis.
     pub refine_iterations: usize,
-    /// Seed scores from every `degree_stride`-th column only (1: the exact degrees).
+    /// Seed scores from every `degree_stride`-th column only (1: the exact degrees), then the
+    /// exact degree of the `RERANKED_PER_SEED * num_seeds` best estimates.
     pub degree_stride: usize,
 }
 
@@ -71,6 +72,9 @@ pub fn principal_vector(m: &[f32], n: usize, iterations: usize) -> Vec<f64> {
     v.into_iter().map(f64::from).collect()
 }
 
+/// With `degree_stride > 1`, this many candidates per seed get their exact degree.
+pub const RERANKED_PER_SEED: usize = 3;
+
 /// Runs the solver. Returns `None` when there are fewer than three correspondences.
 #[must_use]
 pub fn solve(c: &Correspondences, p: &ConsistencyParams) -> Option<SolverResult> {
@@ -80,7 +84,11 @@ pub fn solve(c: &Correspondences, p: &ConsistencyParams) -> Option<SolverResult>
     }
     let soa = SoaCorrespondences::new(c);
     let inv_sigma2 = (1.0 / (p.sigma_m * p.sigma_m)) as f32;
-    let scores = soa.degrees_sampled(inv_sigma2, p.degree_stride);
+    let scores = if p.degree_stride > 1 {
+        soa.degrees_reranked(inv_sigma2, p.degree_stride, RERANKED_PER_SEED * p.num_seeds)
+    } else {
+        soa.degrees(inv_sigma2)
+    };
     solve_with_scores(c, &soa, &scores, p)
 }
 
