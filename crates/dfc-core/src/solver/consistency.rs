@@ -186,6 +186,11 @@ pub fn top_k(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) {
     if k == 0 {
         return;
     }
+    const W: usize = 8;
+    if row.len() / W >= 4 * k {
+        top_k_by_threshold(row, k, top);
+        return;
+    }
     // `top` is a binary min-heap under `weaker` (the entry to evict first at the root), so a
     // replacement costs O(log k). `floor` is the value a candidate must exceed: 0 until the heap
     // is full, then its minimum (an equal value cannot replace it: indices only grow, and ties go
@@ -193,7 +198,6 @@ pub fn top_k(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) {
     let mut floor = 0.0f32;
     // Chunks of 8 are first tested as a whole (a branch-free max), so most are skipped without a
     // mispredicted branch per entry.
-    const W: usize = 8;
     let chunks = row.chunks_exact(W);
     let tail = chunks.remainder();
     for (c, chunk) in chunks.enumerate() {
@@ -212,6 +216,30 @@ pub fn top_k(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) {
         if v > floor {
             floor = offer(top, k, (v, (base + o) as u32));
         }
+    }
+}
+
+/// [`top_k`] for long rows: the k-th largest of the chunk maxima (chunks of 8) is a threshold
+/// that at least k entries reach (k distinct chunks hold one each), so the k largest are among
+/// the entries at or above it; those few are collected and the k best selected exactly (larger
+/// value first, then lower index). Two vectorisable passes instead of a heap update per entry
+/// that beats the running floor (seed rows hold hundreds of near-1 values).
+fn top_k_by_threshold(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) {
+    const W: usize = 8;
+    let mut maxima: Vec<f32> =
+        row.chunks_exact(W).map(|c| c.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b))).collect();
+    let (_, t, _) = maxima.select_nth_unstable_by(k - 1, |a, b| b.total_cmp(a));
+    let t = *t;
+    // Only positive entries count; with t <= 0 fewer than k chunks hold one (at most 8 k).
+    let keep = |v: f32| v > 0.0 && v >= t;
+    for (j, &v) in row.iter().enumerate() {
+        if keep(v) {
+            top.push((v, j as u32));
+        }
+    }
+    if top.len() > k {
+        top.select_nth_unstable_by(k - 1, |a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+        top.truncate(k);
     }
 }
 
@@ -458,7 +486,7 @@ pub(crate) mod tests {
     #[test]
     fn top_k_matches_sorting() {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
-        // 300: the heap path; 5000: the sampled-floor path (ties galore: 20 distinct values); 800
+        // 300: the heap path; 5000: the chunk-threshold path (ties galore: 20 distinct values); 800
         // with few positives: the sample falls short and the heap path runs.
         for (len, frac_positive) in [(300usize, 0.75f32), (5000, 0.75), (5000, 0.02), (800, 0.06)] {
             for _ in 0..20 {

@@ -114,19 +114,8 @@ pub fn solve_traced(
     let soa = SoaCorrespondences::new(c);
     let tau2 = (p.inlier_threshold_m * p.inlier_threshold_m) as f32;
 
-    // Seeds x all similarities as one matrix product (faer, blocked: compute-bound, where a dot
-    // product per pair streams the whole feature matrix once per seed).
-    let all = faer::MatRef::from_row_major_slice(features, n, dim);
-    let fs = faer::Mat::<f32>::from_fn(seeds.len(), dim, |r, c| features[seeds[r] as usize * dim + c]);
-    let mut sims = faer::Mat::<f32>::zeros(seeds.len(), n);
-    faer::linalg::matmul::matmul(
-        sims.as_mut(),
-        faer::Accum::Replace,
-        fs.as_ref(),
-        all.transpose(),
-        1.0f32,
-        faer::Par::Seq,
-    );
+    // Seeds x all similarities, blocked (see `seed_similarities`): row r holds f_{seeds[r]} . f_j.
+    let sims = seed_similarities(features, dim, &seeds);
 
     type PerSeed = (Vec<u32>, Vec<f64>, Option<Transform>, usize, f64);
     let per_seed: Vec<PerSeed> = seeds
@@ -135,9 +124,9 @@ pub fn solve_traced(
         .map_init(
             || (vec![0.0f32; n], Vec::with_capacity(k + 1)),
             |(sim, top), (r, &s)| {
-                for (j, out) in sim.iter_mut().enumerate() {
+                for (out, &v) in sim.iter_mut().zip(&sims[r * n..(r + 1) * n]) {
                     // dot + 2 > 0 keeps top_k's "positive values only" rule out of the way.
-                    *out = sims[(r, j)] + 2.0;
+                    *out = v + 2.0;
                 }
                 sim[s as usize] = 0.0;
                 top_k(sim, k, top);
@@ -203,6 +192,167 @@ pub fn solve_traced(
     Some((result, trace))
 }
 
+/// `f_{seeds[r]} . f_j` for every seed r and correspondence j (row-major `seeds.len() x N`).
+///
+/// Tiles of 64 feature rows (64 KB at 256 dimensions: they stay in L2 while every seed passes
+/// over them) run in parallel; within a tile, four seeds share each loaded row. Every product is
+/// summed over interleaved lanes (16 with AVX-512, else 8) in a fixed order, so the result does
+/// not depend on the thread count. (faer's GEMM was 4 ms in isolation but 30 ms inside a process that had run ONNX
+/// Runtime, for a reason not found; this kernel measures the same in both.)
+#[must_use]
+pub fn seed_similarities(features: &[f32], dim: usize, seeds: &[u32]) -> Vec<f32> {
+    const TILE: usize = 64;
+    let n = features.len() / dim.max(1);
+    let s = seeds.len();
+    if dim == 0 || s == 0 {
+        return vec![0.0; s * n];
+    }
+    let tiles: Vec<Vec<f32>> = (0..n.div_ceil(TILE))
+        .into_par_iter()
+        .map(|t| {
+            let rows = t * TILE..((t + 1) * TILE).min(n);
+            let mut tile = vec![0.0f32; s * rows.len()];
+            similarity_tile(features, dim, seeds, rows, &mut tile);
+            tile
+        })
+        .collect();
+    let mut out = vec![0.0f32; s * n];
+    for (t, tile) in tiles.iter().enumerate() {
+        let start = t * TILE;
+        let w = tile.len() / s;
+        for r in 0..s {
+            out[r * n + start..r * n + start + w].copy_from_slice(&tile[r * w..(r + 1) * w]);
+        }
+    }
+    out
+}
+
+/// `tile[r * rows.len() + (j - rows.start)] = f_{seeds[r]} . f_j` for `j` in `rows`.
+fn similarity_tile(
+    features: &[f32],
+    dim: usize,
+    seeds: &[u32],
+    rows: std::ops::Range<usize>,
+    tile: &mut [f32],
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports AVX-512F, checked on the line above.
+            #[allow(unsafe_code)]
+            unsafe {
+                avx512_similarity_tile(features, dim, seeds, rows, tile);
+            }
+            return;
+        }
+        #[target_feature(enable = "avx2")]
+        fn avx2(features: &[f32], dim: usize, seeds: &[u32], rows: std::ops::Range<usize>, tile: &mut [f32]) {
+            similarity_tile_kernel(features, dim, seeds, rows, tile);
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked on the line above.
+            #[allow(unsafe_code)]
+            unsafe {
+                avx2(features, dim, seeds, rows, tile);
+            }
+            return;
+        }
+    }
+    similarity_tile_kernel(features, dim, seeds, rows, tile);
+}
+
+/// [`similarity_tile`] in explicit 16-lane AVX-512: four seeds share each loaded feature row;
+/// lanes reduced by `_mm512_reduce_add_ps` (a fixed order), then the `dim % 16` tail.
+///
+/// # Safety
+/// The CPU must support AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[allow(unsafe_code)]
+#[target_feature(enable = "avx512f")]
+unsafe fn avx512_similarity_tile(
+    features: &[f32],
+    dim: usize,
+    seeds: &[u32],
+    rows: std::ops::Range<usize>,
+    tile: &mut [f32],
+) {
+    use std::arch::x86_64::{
+        _mm512_add_ps, _mm512_loadu_ps, _mm512_mul_ps, _mm512_reduce_add_ps, _mm512_setzero_ps,
+    };
+    const L: usize = 16;
+    let w = rows.len();
+    let body = dim / L * L;
+    assert!(
+        rows.end * dim <= features.len() && seeds.iter().all(|&s| (s as usize + 1) * dim <= features.len())
+    );
+    let base = features.as_ptr();
+    for (g, group) in seeds.chunks(4).enumerate() {
+        let a: [*const f32; 4] =
+            std::array::from_fn(|q| base.wrapping_add(group[q.min(group.len() - 1)] as usize * dim));
+        for (o, j) in rows.clone().enumerate() {
+            let b = base.wrapping_add(j * dim);
+            let mut acc = [_mm512_setzero_ps(); 4];
+            let mut c = 0;
+            while c < body {
+                // SAFETY: rows j and every seed row lie inside `features` (asserted), c + 16 <= dim.
+                unsafe {
+                    let bv = _mm512_loadu_ps(b.add(c));
+                    for q in 0..4 {
+                        acc[q] = _mm512_add_ps(acc[q], _mm512_mul_ps(_mm512_loadu_ps(a[q].add(c)), bv));
+                    }
+                }
+                c += L;
+            }
+            for q in 0..group.len() {
+                let mut v = _mm512_reduce_add_ps(acc[q]);
+                for c in body..dim {
+                    // SAFETY: as above, c < dim.
+                    v += unsafe { *a[q].add(c) * *b.add(c) };
+                }
+                tile[(g * 4 + q) * w + o] = v;
+            }
+        }
+    }
+}
+
+#[inline(always)]
+fn similarity_tile_kernel(
+    features: &[f32],
+    dim: usize,
+    seeds: &[u32],
+    rows: std::ops::Range<usize>,
+    tile: &mut [f32],
+) {
+    const L: usize = 8;
+    let w = rows.len();
+    let row = |i: usize| &features[i * dim..(i + 1) * dim];
+    let body = dim / L * L;
+    let combine = |l: &[f32; L]| ((l[0] + l[4]) + (l[1] + l[5])) + ((l[2] + l[6]) + (l[3] + l[7]));
+    for (g, group) in seeds.chunks(4).enumerate() {
+        let a: [&[f32]; 4] = std::array::from_fn(|q| row(group[q.min(group.len() - 1)] as usize));
+        for (o, j) in rows.clone().enumerate() {
+            let b = row(j);
+            let mut acc = [[0.0f32; L]; 4];
+            for c in (0..body).step_by(L) {
+                let bb = &b[c..c + L];
+                for (q, aq) in a.iter().enumerate() {
+                    let aa = &aq[c..c + L];
+                    for l in 0..L {
+                        acc[q][l] += aa[l] * bb[l];
+                    }
+                }
+            }
+            for (q, aq) in a.iter().enumerate().take(group.len()) {
+                let mut v = combine(&acc[q]);
+                for c in body..dim {
+                    v += aq[c] * b[c];
+                }
+                tile[(g * 4 + q) * w + o] = v;
+            }
+        }
+    }
+}
+
 /// Runs DFM (see [`solve_traced`]) and returns the result only.
 #[must_use]
 pub fn solve(
@@ -217,6 +367,29 @@ pub fn solve(
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn seed_similarities_equal_dot_products() {
+        let mut st = 3u64;
+        let mut r = || {
+            st = st.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+            ((st >> 40) as f32) / (1u64 << 24) as f32 - 0.5
+        };
+        for (n, dim) in [(150usize, 256usize), (70, 13)] {
+            let f: Vec<f32> = (0..n * dim).map(|_| r()).collect();
+            let seeds: Vec<u32> = vec![5, 0, 149 % n as u32, 17, 3, 3, 64];
+            let sims = seed_similarities(&f, dim, &seeds);
+            for (q, &s) in seeds.iter().enumerate() {
+                for j in 0..n {
+                    let want =
+                        dot_lanes(&f[s as usize * dim..(s as usize + 1) * dim], &f[j * dim..(j + 1) * dim]);
+                    // Summed in another lane order than dot_lanes where AVX-512 is used.
+                    assert!((sims[q * n + j] - want).abs() <= 1e-5, "n {n} dim {dim} seed {s} j {j}");
+                }
+            }
+        }
+    }
+
     use super::*;
     use crate::solver::consistency::tests::noisy_problem;
 
