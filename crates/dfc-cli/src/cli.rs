@@ -91,9 +91,9 @@ pub struct RegisterArgs {
     pub source: PathBuf,
     /// The fixed cloud.
     pub target: PathBuf,
-    /// Solver: geometric (learning-free consistency, the default: it registers more pairs than the
-    /// shipped networks, see BENCHMARKS.md), dfc (the trained network + deep feature matching)
-    /// or ransac.
+    /// Solver: dfc (the trained network + deep feature matching; the default when its model and
+    /// ONNX Runtime are found and no --config is given), geometric (learning-free consistency,
+    /// the default otherwise) or ransac.
     #[arg(long, value_name = "NAME")]
     pub method: Option<String>,
     /// Write the source, moved into the target frame, to this PLY file.

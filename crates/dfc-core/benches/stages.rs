@@ -219,7 +219,8 @@ fn network(c: &mut Criterion) {
     let mut g = c.benchmark_group("network");
     g.sample_size(10);
     g.throughput(Throughput::Elements(5000));
-    g.bench_function("knn_graph_6d_n5000", |b| b.iter(|| knn_graph(black_box(&rows), 16).unwrap()));
+    let k = model.graph_k().unwrap_or(16);
+    g.bench_function("knn_graph_6d_n5000", |b| b.iter(|| knn_graph(black_box(&rows), k).unwrap()));
     g.bench_function("forward_n5000", |b| b.iter(|| model.run(black_box(&rows), 0.1).unwrap()));
     for n in [1000usize, 10_000] {
         let c = synthetic(n, 0.05, 3);

@@ -253,9 +253,10 @@ pub struct ModelConfig {
     /// Spatial non-maximum suppression of the network's seeds, in units of the inlier threshold
     /// (0: none, the paper's one-shot top-N_S). Default 0.
     pub seed_nms_radius_tau: f64,
-    /// Where each seed's local set and consistency come from: `feature` (default, the paper: its
-    /// k nearest in the network's feature space, feature consistency) or `spatial` (an ablation:
-    /// the learning-free solver's spatial compatibility, with the network's seeds).
+    /// Where each seed's local set and consistency come from: `feature` (the paper: its k
+    /// nearest in the network's feature space, feature consistency), `spatial` (the learning-free
+    /// solver's spatial compatibility, with the network's seeds) or `both` (default: both
+    /// hypotheses per seed, verified together; see ARCHITECTURE.md).
     pub local_sets: LocalSets,
 }
 
@@ -264,10 +265,12 @@ pub struct ModelConfig {
 #[serde(rename_all = "snake_case")]
 pub enum LocalSets {
     /// Nearest neighbours in feature space, feature consistency (deep feature matching).
-    #[default]
     Feature,
     /// Spatial compatibility (the learning-free solver's), seeds from the network.
     Spatial,
+    /// Both, from the same seeds: the verified hypothesis with more inliers (ties: feature).
+    #[default]
+    Both,
 }
 
 impl Default for ModelConfig {
@@ -279,7 +282,7 @@ impl Default for ModelConfig {
             weighting: crate::solver::dfm::Weighting::Power,
             feature_sigma: 1.0,
             seed_nms_radius_tau: 0.0,
-            local_sets: LocalSets::Feature,
+            local_sets: LocalSets::Both,
         }
     }
 }

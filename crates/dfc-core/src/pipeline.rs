@@ -354,7 +354,7 @@ impl Registrar {
                         .collect();
                     let out = model.run(&rows, tau_m as f32)?;
                     network_ms = ms(t);
-                    if self.config.model.local_sets == LocalSets::Spatial {
+                    let spatial = || {
                         let soa = crate::solver::compatibility::SoaCorrespondences::new(corr);
                         let params = ConsistencyParams {
                             num_seeds: s.num_seeds,
@@ -367,7 +367,8 @@ impl Registrar {
                             degree_stride: s.degree_stride,
                         };
                         consistency::solve_with_scores(corr, &soa, &out.confidence, &params)
-                    } else {
+                    };
+                    let feature = || {
                         dfm::solve(
                             corr,
                             &out.features,
@@ -384,6 +385,15 @@ impl Registrar {
                                 nms_radius_m: self.config.model.seed_nms_radius_tau * tau_m,
                             },
                         )
+                    };
+                    match self.config.model.local_sets {
+                        LocalSets::Feature => feature(),
+                        LocalSets::Spatial => spatial(),
+                        // Both hypothesis sets, verified together: more inliers wins, ties to DFM.
+                        LocalSets::Both => match (feature(), spatial()) {
+                            (Some(f), Some(g)) => Some(if g.num_inliers > f.num_inliers { g } else { f }),
+                            (f, g) => f.or(g),
+                        },
                     }
                 }
             }

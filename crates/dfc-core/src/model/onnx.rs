@@ -83,6 +83,9 @@ impl OnnxModel {
         let model = name;
         let session = Session::builder(env)
             .and_then(|b| b.with_intra_threads(threads.max(1)).map_err(Into::into))
+            // No busy-waiting after a run: the solver's rayon threads come next on the same cores
+            // (network + solver at N = 5000: 68 -> 62 ms, the forward alone unchanged).
+            .and_then(|b| b.with_intra_op_spinning(false).map_err(Into::into))
             .and_then(|mut b| b.commit_from_memory(bytes))
             .map_err(|e| model_error(model, e))?;
         let graph_k = match session.inputs().iter().find(|i| i.name() == "knn_index") {
