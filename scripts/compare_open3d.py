@@ -29,7 +29,7 @@ result.
 Usage::
 
     .venv-bench/bin/python scripts/compare_open3d.py /work/shared/data/real/pairs.tsv \\
-        [--dfc target/release/dfc] [--ransac-4m] [--fgr] [--seeds 0,1,2] [--datasets 3dmatch,kitti] \\
+        [--dfc target/release/dfc] [--dfc-no-icp] [--ransac-4m] [--fgr] [--seeds 0,1,2] [--datasets 3dmatch,kitti] \\
         [--limit N] [--threads 2] [--json out.json]
 """
 
@@ -252,9 +252,10 @@ def parse_dfc_output(text: str, pairs: list[Pair]) -> tuple[list[Result], list[s
     return results, warnings
 
 
-def run_dfc(binary: str, manifest: str, methods: str, timeout: float) -> tuple[str, int, float]:
-    """Run ``binary eval manifest --json --methods methods``: (stdout, exit code, wall seconds)."""
-    cmd = [binary, "eval", manifest, "--json", "--methods", methods]
+def run_dfc(binary: str, manifest: str, methods: str, timeout: float,
+            extra: list[str] | None = None) -> tuple[str, int, float]:
+    """Run ``binary eval manifest --json --methods methods [extra]``: (stdout, exit code, wall seconds)."""
+    cmd = [binary, "eval", manifest, "--json", "--methods", methods] + (extra or [])
     print("running: " + " ".join(cmd), file=sys.stderr)
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, timeout=timeout)
@@ -359,6 +360,8 @@ def main() -> int:
     parser.add_argument("--dfc", metavar="BINARY", help="dfc executable to run in the same session")
     parser.add_argument("--dfc-methods", default="geometric,ransac", help="value of dfc's --methods")
     parser.add_argument("--dfc-timeout", type=float, default=3600.0, help="seconds")
+    parser.add_argument("--dfc-no-icp", action="store_true",
+                        help="also run dfc with --no-refine (methods dfc-NAME-noicp)")
     parser.add_argument("--no-open3d", action="store_true", help="skip Open3D (dfc only)")
     parser.add_argument("--ransac-4m", action="store_true",
                         help="also run RANSACConvergenceCriteria(4000000, 0.9999)")
@@ -412,7 +415,19 @@ def main() -> int:
             except (OSError, subprocess.TimeoutExpired) as exc:
                 print(f"dfc could not run: {exc}", file=sys.stderr)
                 stdout, code, wall = "", None, None
+            noicp = ""
+            if args.dfc_no_icp:
+                try:
+                    noicp, _, _ = run_dfc(args.dfc, manifest, args.dfc_methods, args.dfc_timeout, ["--no-refine"])
+                except (OSError, subprocess.TimeoutExpired) as exc:
+                    print(f"dfc --no-refine could not run: {exc}", file=sys.stderr)
         dfc_results, warnings = parse_dfc_output(stdout, pairs)
+        if noicp:
+            extra_results, extra_warnings = parse_dfc_output(noicp, pairs)
+            for r in extra_results:
+                r.method += "-noicp"
+            dfc_results += extra_results
+            warnings += extra_warnings
         for w in warnings[:20]:
             print(f"dfc output: {w}", file=sys.stderr)
         if code not in (0, None):
@@ -421,6 +436,8 @@ def main() -> int:
         results += dfc_results
         found = list(dict.fromkeys(r.method for r in dfc_results))
         wanted = ["dfc-" + m.strip() for m in args.dfc_methods.split(",") if m.strip()]
+        if args.dfc_no_icp:
+            wanted += [w + "-noicp" for w in wanted]
         methods += found + [m for m in wanted if m not in found]
         dfc_info = {"binary": args.dfc, "exit_code": code, "wall_s": wall, "warnings": warnings}
 

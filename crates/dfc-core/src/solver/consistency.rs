@@ -231,8 +231,20 @@ fn top_k_by_threshold(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) {
     let (_, t, _) = maxima.select_nth_unstable_by(k - 1, |a, b| b.total_cmp(a));
     let t = *t;
     // Only positive entries count; with t <= 0 fewer than k chunks hold one (at most 8 k).
+    // Only chunks whose maximum reaches t can hold a candidate: recompute their maxima (the
+    // selection reordered `maxima`) and scan those few chunks only.
     let keep = |v: f32| v > 0.0 && v >= t;
-    for (j, &v) in row.iter().enumerate() {
+    let tail = row.len() / W * W;
+    for (c, chunk) in row.chunks_exact(W).enumerate() {
+        if keep(chunk.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b))) {
+            for (o, &v) in chunk.iter().enumerate() {
+                if keep(v) {
+                    top.push((v, (c * W + o) as u32));
+                }
+            }
+        }
+    }
+    for (j, &v) in row.iter().enumerate().skip(tail) {
         if keep(v) {
             top.push((v, j as u32));
         }
