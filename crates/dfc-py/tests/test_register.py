@@ -155,6 +155,9 @@ def test_equals_the_cli(source, target, flags, kwargs):
     exe = _cli()
     if exe is None or not exe.exists():
         pytest.skip("the dfc CLI is not built: run `cargo build --release -p dfc-cli` or set DFC_CLI")
+    # `dfc register` without --method runs dfc when it can; the wheel's default is geometric.
+    if "method" not in kwargs:
+        flags = [*flags, "--method", "geometric"]
     out = subprocess.run(
         [str(exe), "--json", "register", str(SOURCE_PLY), str(TARGET_PLY), *flags],
         capture_output=True, text=True, check=False,
