@@ -225,18 +225,38 @@ pub fn top_k(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) {
 /// value first, then lower index). Two vectorisable passes instead of a heap update per entry
 /// that beats the running floor (seed rows hold hundreds of near-1 values).
 fn top_k_by_threshold(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2")]
+        fn avx2(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) {
+            threshold_kernel(row, k, top);
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked on the line above.
+            #[allow(unsafe_code)]
+            unsafe {
+                avx2(row, k, top);
+            }
+            return;
+        }
+    }
+    threshold_kernel(row, k, top);
+}
+
+#[inline(always)]
+fn threshold_kernel(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) {
     const W: usize = 8;
-    let mut maxima: Vec<f32> =
-        row.chunks_exact(W).map(|c| c.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b))).collect();
-    let (_, t, _) = maxima.select_nth_unstable_by(k - 1, |a, b| b.total_cmp(a));
+    // Rows are finite (compatibilities, similarities): a plain comparison max vectorises.
+    let chunk_max = |c: &[f32]| c.iter().fold(f32::NEG_INFINITY, |a, &b| if b > a { b } else { a });
+    let maxima: Vec<f32> = row.chunks_exact(W).map(chunk_max).collect();
+    let mut order = maxima.clone();
+    let (_, t, _) = order.select_nth_unstable_by(k - 1, |a, b| b.total_cmp(a));
     let t = *t;
     // Only positive entries count; with t <= 0 fewer than k chunks hold one (at most 8 k).
-    // Only chunks whose maximum reaches t can hold a candidate: recompute their maxima (the
-    // selection reordered `maxima`) and scan those few chunks only.
+    // Only chunks whose maximum reaches t can hold a candidate: scan those few only.
     let keep = |v: f32| v > 0.0 && v >= t;
-    let tail = row.len() / W * W;
-    for (c, chunk) in row.chunks_exact(W).enumerate() {
-        if keep(chunk.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b))) {
+    for (c, (chunk, &m)) in row.chunks_exact(W).zip(&maxima).enumerate() {
+        if keep(m) {
             for (o, &v) in chunk.iter().enumerate() {
                 if keep(v) {
                     top.push((v, (c * W + o) as u32));
@@ -244,7 +264,7 @@ fn top_k_by_threshold(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) {
             }
         }
     }
-    for (j, &v) in row.iter().enumerate().skip(tail) {
+    for (j, &v) in row.iter().enumerate().skip(row.len() / W * W) {
         if keep(v) {
             top.push((v, j as u32));
         }
