@@ -155,8 +155,9 @@ pub struct SolverConfig {
     pub power_iterations: usize,
     /// Consistency solver: reweighted refinement steps of the best hypothesis. Default 20.
     pub refine_iterations: usize,
-    /// Consistency solver: seed scores (compatibility degrees) from every n-th correspondence
-    /// only, n*n/stride pairs instead of n*n/2 (1: exact). Default 1.
+    /// Consistency solver: seed scores (compatibility degrees) estimated from every n-th
+    /// correspondence (n*n/stride pairs instead of n*n/2), then exact for the 3 x `num_seeds`
+    /// best estimates (1: exact for all). Faster, but loses pairs (BENCHMARKS.md). Default 1.
     pub degree_stride: usize,
     /// RANSAC: most samples. Default 100000.
     pub ransac_max_iterations: usize,
