@@ -140,7 +140,8 @@ impl std::str::FromStr for Method {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SolverConfig {
-    /// The estimator. Default `geometric`.
+    /// The estimator. Default `geometric` (`dfc register` picks `dfc` when no method or config
+    /// file is given and the model and ONNX Runtime are found).
     pub method: Method,
     /// Consistency solver: seeds `N_S`. Default 200.
     pub num_seeds: usize,
