@@ -262,10 +262,10 @@ impl SoaCorrespondences {
                 let p = [self.sx[i], self.sy[i], self.sz[i], self.tx[i], self.ty[i], self.tz[i]];
                 // SAFETY: `wide` is only true when the CPU supports AVX-512F (`wide_degrees`).
                 #[allow(unsafe_code)]
-                unsafe {
-                    avx512::cross_accumulate(self, p, i + 1, inv_sigma2, tail, &mut acc[i + 1..]);
-                }
-                acc[i] += sum_lanes(tail);
+                let sum = unsafe {
+                    avx512::cross_accumulate(self, p, i + 1, inv_sigma2, tail.len(), &mut acc[i + 1..])
+                };
+                acc[i] += sum;
                 continue;
             }
             self.row_kernel(i, i + 1, inv_sigma2, tail);
@@ -334,12 +334,16 @@ fn wide_degrees() -> bool {
 mod avx512 {
     use super::SoaCorrespondences;
     use std::arch::x86_64::{
-        __m512, __mmask16, _mm512_add_ps, _mm512_mask_storeu_ps, _mm512_maskz_loadu_ps, _mm512_max_ps,
-        _mm512_mul_ps, _mm512_set1_ps, _mm512_setzero_ps, _mm512_sqrt_ps, _mm512_sub_ps,
+        __m512, __mmask16, _mm256_add_ps, _mm256_castpd_ps, _mm256_setzero_ps, _mm256_storeu_ps,
+        _mm512_add_ps, _mm512_castps_pd, _mm512_castps512_ps256, _mm512_extractf64x4_pd,
+        _mm512_mask_storeu_ps, _mm512_maskz_loadu_ps, _mm512_max_ps, _mm512_mul_ps, _mm512_set1_ps,
+        _mm512_setzero_ps, _mm512_sqrt_ps, _mm512_storeu_ps, _mm512_sub_ps,
     };
 
-    /// `out[j] = c(p, self[start + j])` and `acc[j] += out[j]` for every `j < out.len()`
-    /// (`acc.len() >= out.len()`).
+    /// `acc[j] += c(p, self[start + j])` for every `j < len`, and returns
+    /// `sum_lanes([c(p, self[start + j]) for j < len])`, bit for bit: the sum runs over eight
+    /// interleaved lanes (each 16-lane vector adds its low then its high half), the lanes are
+    /// combined as `sum_lanes` does, then the `len % 8` last values are added in order.
     ///
     /// # Safety
     /// The CPU must support AVX-512F.
@@ -349,11 +353,14 @@ mod avx512 {
         p: [f32; 6],
         start: usize,
         inv_sigma2: f32,
-        out: &mut [f32],
+        len: usize,
         acc: &mut [f32],
-    ) {
-        let len = out.len();
+    ) -> f32 {
         assert!(acc.len() >= len && start + len <= s.len());
+        let mut lanes = _mm256_setzero_ps();
+        let full = len / 8 * 8;
+        let mut rest = [0.0f32; 16];
+        let mut rest_from = full;
         let [px, py, pz, qx, qy, qz] = p.map(|v| _mm512_set1_ps(v));
         let (zero, one, two, inv) =
             (_mm512_setzero_ps(), _mm512_set1_ps(1.0), _mm512_set1_ps(2.0), _mm512_set1_ps(inv_sigma2));
@@ -384,11 +391,31 @@ mod avx512 {
             // SAFETY: as for the loads.
             unsafe {
                 let a = _mm512_add_ps(_mm512_maskz_loadu_ps(m, acc.as_ptr().add(j)), c);
-                _mm512_mask_storeu_ps(out.as_mut_ptr().add(j), m, c);
                 _mm512_mask_storeu_ps(acc.as_mut_ptr().add(j), m, a);
+            }
+            let lo = _mm512_castps512_ps256(c);
+            let hi = _mm256_castpd_ps(_mm512_extractf64x4_pd(_mm512_castps_pd(c), 1));
+            if j + 8 <= full {
+                lanes = _mm256_add_ps(lanes, lo);
+            }
+            if j + 16 <= full {
+                lanes = _mm256_add_ps(lanes, hi);
+            } else if j + 16 > len {
+                // The last vector: keep its values past the last full chunk of 8 for the tail.
+                // SAFETY: `rest` holds 16 values.
+                unsafe { _mm512_storeu_ps(rest.as_mut_ptr(), c) };
+                rest_from = j;
             }
             j += 16;
         }
+        let mut l = [0.0f32; 8];
+        // SAFETY: `l` holds 8 values.
+        unsafe { _mm256_storeu_ps(l.as_mut_ptr(), lanes) };
+        let mut sum = ((l[0] + l[4]) + (l[1] + l[5])) + ((l[2] + l[6]) + (l[3] + l[7]));
+        for v in &rest[full - rest_from..len - rest_from] {
+            sum += v;
+        }
+        sum
     }
 }
 
