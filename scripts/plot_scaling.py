@@ -68,6 +68,20 @@ def ransac_on_features(o3d, src, tgt, sf, tf, v):
     return time.perf_counter() - t0
 
 
+def log_log_plot(plt, xs, lines, xlabel: str, ylabel: str, title: str, path: str) -> None:
+    """One PNG: each (ys, label) of `lines` against xs, log-log, markers at the measurements."""
+    fig, ax = plt.subplots(figsize=(6, 4), dpi=120)
+    for ys, label in lines:
+        ax.plot(xs, ys, marker="o", label=label)
+    ax.set(xscale="log", yscale="log", xlabel=xlabel, ylabel=ylabel)
+    ax.set_title(title, fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
 def run_json(cmd: list[str]) -> dict:
     out = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if out.returncode not in (0, 1):
@@ -153,29 +167,19 @@ def main() -> int:
     with open(os.path.join(a.out, "scaling.json"), "w", encoding="utf-8") as f:
         json.dump(result, f, indent=1)
 
-    fig, ax = plt.subplots(figsize=(6, 4), dpi=120)
-    xs = [r["n"] for r in result["correspondences"]]
-    for key, label in [("open3d-ransac-100k_ms", "Open3D RANSAC 100k")] + [
-            (f"dfc-{m}_ms", f"dfc {m}" + (" (network + solver)" if m == "dfc" else "")) for m in methods]:
-        ax.plot(xs, [r[key] for r in result["correspondences"]], marker="o", label=label)
-    ax.set(xscale="log", yscale="log", xlabel="correspondences", ylabel="solver time (ms)",
-           title=f"Solvers on the same correspondences ({pair.name}, {a.threads} threads)")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(os.path.join(a.out, "time_vs_correspondences.png"))
-
-    fig, ax = plt.subplots(figsize=(6, 4), dpi=120)
-    xs = [r["points"] for r in result["points"]]
-    ax.plot(xs, [r["open3d_ms"] for r in result["points"]], marker="o",
-            label="Open3D: voxel + normals + FPFH + RANSAC 100k")
-    ax.plot(xs, [r["dfc_ms"] for r in result["points"]], marker="o", label="dfc register (default method)")
-    ax.set(xscale="log", yscale="log", xlabel="points after downsampling (source)", ylabel="time (ms)",
-           title=f"Whole pipeline, loading excluded ({pair.name}, {a.threads} threads)")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(os.path.join(a.out, "time_vs_points.png"))
+    corr, pts = result["correspondences"], result["points"]
+    solver_lines = [("open3d-ransac-100k_ms", "Open3D RANSAC 100k")] + [
+        (f"dfc-{m}_ms", f"dfc {m}" + (" (network + solver)" if m == "dfc" else "")) for m in methods]
+    log_log_plot(plt, [r["n"] for r in corr], [([r[k] for r in corr], label) for k, label in solver_lines],
+                 "correspondences", "solver time (ms)",
+                 f"Solvers on the same correspondences ({pair.name}, {a.threads} threads)",
+                 os.path.join(a.out, "time_vs_correspondences.png"))
+    log_log_plot(plt, [r["points"] for r in pts],
+                 [([r["open3d_ms"] for r in pts], "Open3D: voxel + normals + FPFH + RANSAC 100k"),
+                  ([r["dfc_ms"] for r in pts], "dfc register (default method)")],
+                 "points after downsampling (source)", "time (ms)",
+                 f"Whole pipeline, loading excluded ({pair.name}, {a.threads} threads)",
+                 os.path.join(a.out, "time_vs_points.png"))
 
     print("| correspondences | " + " | ".join(k[:-3] + " (ms)" for k in result["correspondences"][0] if k != "n")
           + " |")
