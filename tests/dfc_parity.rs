@@ -4,30 +4,22 @@
 //! fixture (a one-minute smoke run), not a registration model.
 
 use dfc_core::Correspondences;
+use dfc_core::model::ModelOutput;
 use dfc_core::model::{OnnxModel, find_onnxruntime};
-use dfc_core::solver::dfm::{DfmParams, Weighting, solve_traced};
+use dfc_core::solver::dfm::{DfmParams, DfmTrace, Weighting, solve_traced};
 
-#[test]
-fn rust_and_onnx_match_the_pytorch_reference() {
-    let g = dfc_tests::read_npz(&dfc_tests::models("golden/dfc_parity_n500.npz"));
-    let (shape, corr) = &g["corr"];
-    assert_eq!(shape, &vec![500, 6]);
-    let tau = g["tau"].1[0];
-    let rows: Vec<[f32; 6]> = corr
-        .chunks_exact(6)
-        .map(|r| r.iter().map(|&v| v as f32).collect::<Vec<_>>().try_into().unwrap())
-        .collect();
+/// The golden `corr` ([N, 6], f64 in the file) as the f32 rows the network takes.
+fn golden_rows(corr: &[f64]) -> Vec<[f32; 6]> {
+    corr.chunks_exact(6).map(|r| std::array::from_fn(|k| r[k] as f32)).collect()
+}
 
-    let lib = find_onnxruntime(None).expect("run scripts/fetch_onnxruntime.sh first");
-    let model = OnnxModel::load(&dfc_tests::models("golden/parity_model.onnx"), &lib, 1).unwrap();
-    let out = model.run(&rows, tau as f32).unwrap();
-    let max_diff =
-        |a: &[f32], b: &[f64]| a.iter().zip(b).map(|(x, y)| (f64::from(*x) - y).abs()).fold(0.0, f64::max);
-    let dc = max_diff(&out.confidence, &g["confidence"].1);
-    let df = max_diff(&out.features, &g["features"].1);
-    println!("ONNX vs PyTorch: confidence {dc:.2e}, features {df:.2e}");
-    assert!(dc < 1e-4 && df < 1e-4);
+/// The largest absolute difference between an f32 output and its f64 reference.
+fn max_diff(a: &[f32], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| (f64::from(*x) - y).abs()).fold(0.0, f64::max)
+}
 
+/// DFM with the reference's settings (`dfm.py` defaults, no refinement) on the network's outputs.
+fn golden_dfm(rows: &[[f32; 6]], tau: f64, out: &ModelOutput) -> DfmTrace {
     let c = Correspondences::from_points(
         rows.iter().map(|r| [r[0], r[1], r[2]]).collect(),
         rows.iter().map(|r| [r[3], r[4], r[5]]).collect(),
@@ -43,7 +35,32 @@ fn rust_and_onnx_match_the_pytorch_reference() {
         refine_iterations: 0,
         nms_radius_m: 0.0,
     };
-    let (_, trace) = solve_traced(&c, &out.features, 256, &out.confidence, &p).unwrap();
+    solve_traced(&c, &out.features, 256, &out.confidence, &p).unwrap().1
+}
+
+/// The largest entry difference between the winner and the golden row-major 4x4.
+fn winner_diff(trace: &DfmTrace, want: &[f64]) -> f64 {
+    let m = trace.winner.to_matrix();
+    (0..16).map(|i| (m[i / 4][i % 4] - want[i]).abs()).fold(0.0, f64::max)
+}
+
+#[test]
+fn rust_and_onnx_match_the_pytorch_reference() {
+    let g = dfc_tests::read_npz(&dfc_tests::models("golden/dfc_parity_n500.npz"));
+    let (shape, corr) = &g["corr"];
+    assert_eq!(shape, &vec![500, 6]);
+    let tau = g["tau"].1[0];
+    let rows = golden_rows(corr);
+
+    let lib = find_onnxruntime(None).expect("run scripts/fetch_onnxruntime.sh first");
+    let model = OnnxModel::load(&dfc_tests::models("golden/parity_model.onnx"), &lib, 1).unwrap();
+    let out = model.run(&rows, tau as f32).unwrap();
+    let dc = max_diff(&out.confidence, &g["confidence"].1);
+    let df = max_diff(&out.features, &g["features"].1);
+    println!("ONNX vs PyTorch: confidence {dc:.2e}, features {df:.2e}");
+    assert!(dc < 1e-4 && df < 1e-4);
+
+    let trace = golden_dfm(&rows, tau, &out);
     let seeds: Vec<u32> = g["seeds"].1.iter().map(|&v| v as u32).collect();
     assert_eq!(trace.seeds, seeds, "seeds (confidence gap at the cut: {})", g["seed_conf_gap"].1[0]);
     let local = &g["local"].1;
@@ -66,9 +83,7 @@ fn rust_and_onnx_match_the_pytorch_reference() {
     let counts: Vec<usize> = g["counts"].1.iter().map(|&v| v as usize).collect();
     assert_eq!(trace.counts, counts);
     assert_eq!(trace.best, g["best"].1[0] as usize);
-    let want = &g["target_from_source"].1;
-    let m = trace.winner.to_matrix();
-    let wd = (0..16).map(|i| (m[i / 4][i % 4] - want[i]).abs()).fold(0.0, f64::max);
+    let wd = winner_diff(&trace, &g["target_from_source"].1);
     println!("winner: max diff {wd:.2e}");
     assert!(wd < 1e-5);
 }
@@ -79,10 +94,7 @@ fn rust_graph_matches_and_feeds_the_knn_input_model() {
     let g = dfc_tests::read_npz(&dfc_tests::models("golden/dfc_parity_n500.npz"));
     let (_, corr) = &g["corr"];
     let tau = g["tau"].1[0];
-    let rows: Vec<[f32; 6]> = corr
-        .chunks_exact(6)
-        .map(|r| r.iter().map(|&v| v as f32).collect::<Vec<_>>().try_into().unwrap())
-        .collect();
+    let rows = golden_rows(corr);
     let graph = dfc_core::model::graph::knn_graph(&rows, 16).unwrap();
     let want: Vec<i64> = g["knn_index"].1.iter().map(|&v| v as i64).collect();
     // Rows may differ only where 6-D distances nearly tie (rounding of the in-graph expansion);
@@ -127,40 +139,18 @@ fn shipped_indoor_model_matches_its_pytorch_reference() {
     let g = dfc_tests::read_npz(&dfc_tests::models("golden/dfc_indoor_n500.npz"));
     let (_, corr) = &g["corr"];
     let tau = g["tau"].1[0];
-    let rows: Vec<[f32; 6]> = corr
-        .chunks_exact(6)
-        .map(|r| r.iter().map(|&v| v as f32).collect::<Vec<_>>().try_into().unwrap())
-        .collect();
+    let rows = golden_rows(corr);
     let lib = find_onnxruntime(None).expect("run scripts/fetch_onnxruntime.sh first");
     let model = OnnxModel::load(&dfc_tests::models("dfc_indoor.onnx"), &lib, 1).unwrap();
     let out = model.run(&rows, tau as f32).unwrap();
-    let max_diff =
-        |a: &[f32], b: &[f64]| a.iter().zip(b).map(|(x, y)| (f64::from(*x) - y).abs()).fold(0.0, f64::max);
     let dc = max_diff(&out.confidence, &g["confidence"].1);
     let df = max_diff(&out.features, &g["features"].1);
     println!("shipped indoor model, Rust + ORT vs PyTorch: confidence {dc:.2e}, features {df:.2e}");
     assert!(dc < 1e-4 && df < 1e-4);
-    let c = Correspondences::from_points(
-        rows.iter().map(|r| [r[0], r[1], r[2]]).collect(),
-        rows.iter().map(|r| [r[3], r[4], r[5]]).collect(),
-    )
-    .unwrap();
-    let p = DfmParams {
-        num_seeds: 200,
-        k: 40,
-        sigma: 1.0,
-        inlier_threshold_m: tau,
-        power_iterations: 20,
-        weighting: Weighting::Power,
-        refine_iterations: 0,
-        nms_radius_m: 0.0,
-    };
-    let (_, trace) = solve_traced(&c, &out.features, 256, &out.confidence, &p).unwrap();
+    let trace = golden_dfm(&rows, tau, &out);
     let seeds: Vec<u32> = g["seeds"].1.iter().map(|&v| v as u32).collect();
     assert_eq!(trace.seeds, seeds, "seeds (confidence gap at the cut: {})", g["seed_conf_gap"].1[0]);
-    let want = &g["target_from_source"].1;
-    let m = trace.winner.to_matrix();
-    let wd = (0..16).map(|i| (m[i / 4][i % 4] - want[i]).abs()).fold(0.0, f64::max);
+    let wd = winner_diff(&trace, &g["target_from_source"].1);
     println!("winner: max diff {wd:.2e}");
     assert!(wd < 1e-5);
 }

@@ -9,29 +9,35 @@ use rayon::prelude::*;
 
 use crate::cloud::Correspondences;
 
-/// Runs `self.kernel(args)` compiled for AVX2 when the CPU has it, else for the baseline.
-/// (An AVX-512 tier measured no faster: LLVM keeps 256-bit vectors.)
+/// Runs `f` compiled for AVX2 when the CPU has it, else for the baseline: the one dispatch every
+/// vectorised kernel of the solvers uses. (An AVX-512 tier of the portable loops measured no
+/// faster: LLVM keeps 256-bit vectors; the AVX-512 kernels are explicit intrinsics.)
 ///
 /// The kernels are `#[inline(always)]`, so each copy is vectorised for its instruction set. FMA
 /// is deliberately not enabled: without it both copies perform the same IEEE operations in the
 /// same order, so results are bit-identical on every x86-64 CPU.
-macro_rules! simd_dispatch {
-    ($self:ident . $kernel:ident ( $($arg:expr),* )) => {{
-        #[cfg(target_arch = "x86_64")]
-        {
-            #[target_feature(enable = "avx2")]
-            fn avx2<T>(f: impl FnOnce() -> T) -> T {
-                f()
-            }
-            if std::arch::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU supports AVX2, checked on the line above.
-                #[allow(unsafe_code)]
-                let r = unsafe { avx2(|| $self.$kernel($($arg),*)) };
-                return r;
-            }
+#[inline(always)]
+pub(crate) fn avx2_or_baseline<T>(f: impl FnOnce() -> T) -> T {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2")]
+        fn avx2<T>(f: impl FnOnce() -> T) -> T {
+            f()
         }
-        $self.$kernel($($arg),*)
-    }};
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked on the line above.
+            #[allow(unsafe_code)]
+            return unsafe { avx2(f) };
+        }
+    }
+    f()
+}
+
+/// `self.kernel(args)` through [`avx2_or_baseline`]; an expression (it returns from nothing).
+macro_rules! simd_dispatch {
+    ($self:ident . $kernel:ident ( $($arg:expr),* )) => {
+        avx2_or_baseline(|| $self.$kernel($($arg),*))
+    };
 }
 
 /// Correspondences as six coordinate arrays, for vectorised pair loops.
@@ -201,9 +207,7 @@ impl SoaCorrespondences {
             for (o, d) in chunk.iter_mut().enumerate() {
                 let i = b * 64 + o;
                 let p = [self.sx[i], self.sy[i], self.sz[i], self.tx[i], self.ty[i], self.tz[i]];
-                // In a closure of its own: the macro returns from its enclosing function.
-                let fill = |row: &mut [f32]| simd_dispatch!(cols.cross_kernel(p, 0, inv_sigma2, row));
-                fill(&mut row);
+                simd_dispatch!(cols.cross_kernel(p, 0, inv_sigma2, &mut row));
                 // Column i itself (c_ii = 1) when i is sampled.
                 let own = if i % stride == 0 { 1.0 } else { 0.0 };
                 *d = (sum_lanes(&row) - own) * stride as f32;
@@ -252,22 +256,21 @@ impl SoaCorrespondences {
     fn degree_block(&self, rows: std::ops::Range<usize>, inv_sigma2: f32, wide: bool) -> Vec<f32> {
         let n = self.len();
         let mut acc = vec![0.0f32; n];
-        let mut row = vec![0.0f32; n];
-        #[cfg(not(target_arch = "x86_64"))]
-        let _ = wide;
+        // The AVX-512 kernel sums its row in place: the row buffer is for the portable pass only.
+        let mut row = if wide { Vec::new() } else { vec![0.0f32; n] };
         for i in rows {
-            let tail = &mut row[i + 1..];
             #[cfg(target_arch = "x86_64")]
             if wide {
                 let p = [self.sx[i], self.sy[i], self.sz[i], self.tx[i], self.ty[i], self.tz[i]];
                 // SAFETY: `wide` is only true when the CPU supports AVX-512F (`wide_degrees`).
                 #[allow(unsafe_code)]
                 let sum = unsafe {
-                    avx512::cross_accumulate(self, p, i + 1, inv_sigma2, tail.len(), &mut acc[i + 1..])
+                    avx512::cross_accumulate(self, p, i + 1, inv_sigma2, n - i - 1, &mut acc[i + 1..])
                 };
                 acc[i] += sum;
                 continue;
             }
+            let tail = &mut row[i + 1..];
             self.row_kernel(i, i + 1, inv_sigma2, tail);
             acc[i] += sum_lanes(tail);
             for (a, v) in acc[i + 1..].iter_mut().zip(tail.iter()) {

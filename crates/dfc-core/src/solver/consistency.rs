@@ -225,22 +225,7 @@ pub fn top_k(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) {
 /// value first, then lower index). Two vectorisable passes instead of a heap update per entry
 /// that beats the running floor (seed rows hold hundreds of near-1 values).
 fn top_k_by_threshold(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx2")]
-        fn avx2(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) {
-            threshold_kernel(row, k, top);
-        }
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2, checked on the line above.
-            #[allow(unsafe_code)]
-            unsafe {
-                avx2(row, k, top);
-            }
-            return;
-        }
-    }
-    threshold_kernel(row, k, top);
+    super::compatibility::avx2_or_baseline(|| threshold_kernel(row, k, top));
 }
 
 #[inline(always)]

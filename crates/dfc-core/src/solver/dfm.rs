@@ -245,20 +245,8 @@ fn similarity_tile(
             }
             return;
         }
-        #[target_feature(enable = "avx2")]
-        fn avx2(features: &[f32], dim: usize, seeds: &[u32], rows: std::ops::Range<usize>, tile: &mut [f32]) {
-            similarity_tile_kernel(features, dim, seeds, rows, tile);
-        }
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2, checked on the line above.
-            #[allow(unsafe_code)]
-            unsafe {
-                avx2(features, dim, seeds, rows, tile);
-            }
-            return;
-        }
     }
-    similarity_tile_kernel(features, dim, seeds, rows, tile);
+    super::compatibility::avx2_or_baseline(|| similarity_tile_kernel(features, dim, seeds, rows, tile));
 }
 
 /// [`similarity_tile`] in explicit 16-lane AVX-512: four seeds share each loaded feature row;
