@@ -30,6 +30,7 @@ import torch
 from torch import nn
 
 from .data import make_fixture_pair
+from .inference import InferenceNet
 from .dfm import DfmParams, dfm
 from .network import DfcNet, compatibility_degree, knn_graph, normalise_pair
 from .train import load_model
@@ -67,6 +68,19 @@ class ExportedDegree(Exported):
         return feats, conf
 
 
+class ExportedRows(nn.Module):
+    """`stride_axis="graph"` networks with the graph from outside: `InferenceNet` (row layout,
+    BatchNorm folded, EdgeConv split by linearity), the same inputs as the classes above."""
+
+    def __init__(self, net: DfcNet) -> None:
+        super().__init__()
+        self.net = InferenceNet(net)
+
+    def forward(self, correspondences: torch.Tensor, tau_m: torch.Tensor, knn_index: torch.Tensor,
+                degree: torch.Tensor | None = None):
+        return self.net(correspondences, tau_m, knn_index, degree)
+
+
 class ExportedKnnDegree(Exported):
     """`degree_input` models with the graph from outside: (correspondences, tau_m, knn_index, degree)."""
 
@@ -98,6 +112,8 @@ def export_onnx(net: DfcNet, path: str | Path, n_example: int = 500, knn_input: 
         shapes["degree"] = {1: n_dim}
         module = (ExportedKnnDegree if knn_input else ExportedDegree)(net).eval()
         names = names + ["degree"]
+    if knn_input and net.cfg.stride_axis == "graph" and net.cfg.edge != "pointnet":
+        module = ExportedRows(net).eval()
     with torch.no_grad():
         prog = torch.onnx.export(
             module, args, dynamo=True, opset_version=OPSET,
