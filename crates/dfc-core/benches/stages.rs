@@ -53,6 +53,11 @@ fn stages(c: &mut Criterion) {
     let corr = match_features(&s.points, &sf, &t.points, &tf, &opts).unwrap();
 
     g.throughput(Throughput::Elements(corr.len() as u64));
+    let rows: Vec<[f32; 6]> =
+        corr.source.iter().zip(&corr.target).map(|(a, b)| [a[0], a[1], a[2], b[0], b[1], b[2]]).collect();
+    g.bench_function("knn_graph_6d", |b| {
+        b.iter(|| dfc_core::model::graph::knn_graph(black_box(&rows), 8).unwrap())
+    });
     let tau = 0.1;
     let cp = ConsistencyParams {
         num_seeds: 200,
@@ -241,6 +246,10 @@ fn network(c: &mut Criterion) {
         refine_iterations: 20,
         nms_radius_m: 0.0,
     };
+    let seeds: Vec<u32> = (0..200).map(|i| i * 25).collect();
+    g.bench_function("dfm_seed_similarities_n5000", |b| {
+        b.iter(|| dfm::seed_similarities(black_box(&out.features), 256, &seeds))
+    });
     g.bench_function("dfm_n5000", |b| {
         b.iter(|| dfm::solve(black_box(&corr), &out.features, 256, &out.confidence, &p))
     });

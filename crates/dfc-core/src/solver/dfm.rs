@@ -16,7 +16,7 @@ use rayon::prelude::*;
 
 use super::SolverResult;
 use super::compatibility::{SoaCorrespondences, dot_lanes};
-use super::consistency::{local_set, principal_vector, symmetric_matrix, top_k};
+use super::consistency::{local_set, principal_vector, top_k};
 use super::svd::weighted_procrustes;
 use super::verify::inlier_mask;
 use crate::cloud::Correspondences;
@@ -110,7 +110,6 @@ pub fn solve_traced(
     let seeds = super::consistency::select_seeds(c, confidence, p.num_seeds, p.nms_radius_m);
     let k = p.k.min(n - 1);
     let inv_sigma2 = 1.0 / (p.sigma * p.sigma);
-    let row = |i: usize| &features[i * dim..(i + 1) * dim];
     let soa = SoaCorrespondences::new(c);
     let tau2 = (p.inlier_threshold_m * p.inlier_threshold_m) as f32;
 
@@ -132,10 +131,11 @@ pub fn solve_traced(
                 top_k(sim, k, top);
                 let local = local_set(s, top);
                 let m = local.len();
-                let mat = symmetric_matrix(&local, |a, b| {
-                    let d2 = 2.0 - 2.0 * dot_lanes(row(a as usize), row(b as usize));
-                    (1.0 - d2 * inv_sigma2).max(0.0)
-                });
+                let mut mat = local_dots(features, dim, &local);
+                for (i, e) in mat.iter_mut().enumerate() {
+                    // Zero diagonal, as `symmetric_matrix`.
+                    *e = if i % (m + 1) == 0 { 0.0 } else { (1.0 - (2.0 - 2.0 * *e) * inv_sigma2).max(0.0) };
+                }
                 let w = match p.weighting {
                     Weighting::Power => principal_vector(&mat, m, p.power_iterations),
                     Weighting::Eigenvector => top_eigenvector(&mat, m),
@@ -194,14 +194,15 @@ pub fn solve_traced(
 
 /// `f_{seeds[r]} . f_j` for every seed r and correspondence j (row-major `seeds.len() x N`).
 ///
-/// Tiles of 64 feature rows (64 KB at 256 dimensions: they stay in L2 while every seed passes
-/// over them) run in parallel; within a tile, four seeds share each loaded row. Every product is
-/// summed over interleaved lanes (16 with AVX-512, else 8) in a fixed order, so the result does
-/// not depend on the thread count. (faer's GEMM was 4 ms in isolation but 30 ms inside a process that had run ONNX
-/// Runtime, for a reason not found; this kernel measures the same in both.)
+/// Tiles of [`TILE`] feature rows run in parallel. Each tile is transposed (dimension-major,
+/// 64 KB at 256 dimensions), so that one vector holds one dimension of 16 rows: a block of four
+/// seeds x 64 rows then keeps its 256 sums in 16 accumulators, and every step is a broadcast
+/// of one seed value times one loaded vector of rows (no horizontal sums). Each product is
+/// accumulated over the dimensions in order, so the result does not depend on the thread count.
+/// (faer's GEMM was 4 ms in isolation but 30 ms inside a process that had run ONNX Runtime, for
+/// a reason not found; this kernel measures the same in both.)
 #[must_use]
 pub fn seed_similarities(features: &[f32], dim: usize, seeds: &[u32]) -> Vec<f32> {
-    const TILE: usize = 64;
     let n = features.len() / dim.max(1);
     let s = seeds.len();
     if dim == 0 || s == 0 {
@@ -211,132 +212,177 @@ pub fn seed_similarities(features: &[f32], dim: usize, seeds: &[u32]) -> Vec<f32
         .into_par_iter()
         .map(|t| {
             let rows = t * TILE..((t + 1) * TILE).min(n);
-            let mut tile = vec![0.0f32; s * rows.len()];
-            similarity_tile(features, dim, seeds, rows, &mut tile);
+            // Dimension-major, zero-padded to TILE columns.
+            let mut tr = vec![0.0f32; dim * TILE];
+            for (o, j) in rows.clone().enumerate() {
+                for (c, &v) in features[j * dim..(j + 1) * dim].iter().enumerate() {
+                    tr[c * TILE + o] = v;
+                }
+            }
+            let mut tile = vec![0.0f32; s * TILE];
+            similarity_tile(features, dim, seeds, &tr, &mut tile);
             tile
         })
         .collect();
     let mut out = vec![0.0f32; s * n];
     for (t, tile) in tiles.iter().enumerate() {
         let start = t * TILE;
-        let w = tile.len() / s;
+        let w = TILE.min(n - start);
         for r in 0..s {
-            out[r * n + start..r * n + start + w].copy_from_slice(&tile[r * w..(r + 1) * w]);
+            out[r * n + start..r * n + start + w].copy_from_slice(&tile[r * TILE..r * TILE + w]);
         }
     }
     out
 }
 
-/// `tile[r * rows.len() + (j - rows.start)] = f_{seeds[r]} . f_j` for `j` in `rows`.
-fn similarity_tile(
-    features: &[f32],
-    dim: usize,
-    seeds: &[u32],
-    rows: std::ops::Range<usize>,
-    tile: &mut [f32],
-) {
+/// `f_a . f_b` for every pair of the local set (row-major `m x m`, symmetric; the diagonal too).
+/// Each product is computed once, for `a < b`, by [`dots4`]: four rows share each load of row a.
+fn local_dots(features: &[f32], dim: usize, local: &[u32]) -> Vec<f32> {
+    let m = local.len();
+    let row = |i: usize| &features[local[i] as usize * dim..(local[i] as usize + 1) * dim];
+    let mut mat = vec![0.0f32; m * m];
+    for a in 0..m {
+        let mut b = a;
+        while b < m {
+            let rows: [&[f32]; 4] = std::array::from_fn(|q| row((b + q).min(m - 1)));
+            let d = dots4(row(a), rows);
+            for (q, &v) in d.iter().enumerate().take(m - b) {
+                mat[a * m + b + q] = v;
+                mat[(b + q) * m + a] = v;
+            }
+            b += 4;
+        }
+    }
+    mat
+}
+
+/// `a . b[q]` for four rows of `a.len()` values: AVX-512 (16 lanes, fused multiply-adds) where
+/// the CPU has it, else [`dot_lanes`].
+fn dots4(a: &[f32], b: [&[f32]; 4]) -> [f32; 4] {
+    assert!(b.iter().all(|r| r.len() == a.len()));
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports AVX-512F, checked on the line above; lengths asserted.
+            #[allow(unsafe_code)]
+            return unsafe { avx512_dots4(a, b) };
+        }
+    }
+    b.map(|r| dot_lanes(a, r))
+}
+
+/// [`dots4`] in AVX-512.
+///
+/// # Safety
+/// The CPU must support AVX-512F; every `b[q]` has `a.len()` values.
+#[cfg(target_arch = "x86_64")]
+#[allow(unsafe_code)]
+#[target_feature(enable = "avx512f")]
+unsafe fn avx512_dots4(a: &[f32], b: [&[f32]; 4]) -> [f32; 4] {
+    use std::arch::x86_64::{_mm512_fmadd_ps, _mm512_loadu_ps, _mm512_reduce_add_ps, _mm512_setzero_ps};
+    let n = a.len();
+    let body = n / 16 * 16;
+    let mut acc = [_mm512_setzero_ps(); 4];
+    let mut c = 0;
+    while c < body {
+        // SAFETY: c + 16 <= n, the length of a and of every b[q].
+        unsafe {
+            let av = _mm512_loadu_ps(a.as_ptr().add(c));
+            for q in 0..4 {
+                acc[q] = _mm512_fmadd_ps(av, _mm512_loadu_ps(b[q].as_ptr().add(c)), acc[q]);
+            }
+        }
+        c += 16;
+    }
+    std::array::from_fn(|q| {
+        let mut v = _mm512_reduce_add_ps(acc[q]);
+        for c in body..n {
+            v += a[c] * b[q][c];
+        }
+        v
+    })
+}
+
+/// Feature rows per similarity tile.
+const TILE: usize = 64;
+
+/// `tile[r * TILE + o] = f_{seeds[r]} . row o` of the transposed tile `tr` (`dim x TILE`).
+fn similarity_tile(features: &[f32], dim: usize, seeds: &[u32], tr: &[f32], tile: &mut [f32]) {
+    assert!(tr.len() == dim * TILE && tile.len() == seeds.len() * TILE);
+    assert!(seeds.iter().all(|&s| (s as usize + 1) * dim <= features.len()));
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx512f") {
             // SAFETY: the CPU supports AVX-512F, checked on the line above.
             #[allow(unsafe_code)]
             unsafe {
-                avx512_similarity_tile(features, dim, seeds, rows, tile);
+                avx512_similarity_tile(features, dim, seeds, tr, tile);
             }
             return;
         }
     }
-    super::compatibility::avx2_or_baseline(|| similarity_tile_kernel(features, dim, seeds, rows, tile));
+    super::compatibility::avx2_or_baseline(|| similarity_tile_kernel(features, dim, seeds, tr, tile));
 }
 
-/// [`similarity_tile`] in explicit 16-lane AVX-512: four seeds share each loaded feature row;
-/// lanes reduced by `_mm512_reduce_add_ps` (a fixed order), then the `dim % 16` tail.
+/// [`similarity_tile`] in explicit AVX-512: four seeds x 64 rows in 16 accumulators, one fused
+/// multiply-add per seed and vector of 16 rows per dimension.
 ///
 /// # Safety
-/// The CPU must support AVX-512F.
+/// The CPU must support AVX-512F; the lengths are asserted by [`similarity_tile`].
 #[cfg(target_arch = "x86_64")]
 #[allow(unsafe_code)]
 #[target_feature(enable = "avx512f")]
-unsafe fn avx512_similarity_tile(
-    features: &[f32],
-    dim: usize,
-    seeds: &[u32],
-    rows: std::ops::Range<usize>,
-    tile: &mut [f32],
-) {
+unsafe fn avx512_similarity_tile(features: &[f32], dim: usize, seeds: &[u32], tr: &[f32], tile: &mut [f32]) {
     use std::arch::x86_64::{
-        _mm512_add_ps, _mm512_loadu_ps, _mm512_mul_ps, _mm512_reduce_add_ps, _mm512_setzero_ps,
+        _mm512_fmadd_ps, _mm512_loadu_ps, _mm512_set1_ps, _mm512_setzero_ps, _mm512_storeu_ps,
     };
-    const L: usize = 16;
-    let w = rows.len();
-    let body = dim / L * L;
-    assert!(
-        rows.end * dim <= features.len() && seeds.iter().all(|&s| (s as usize + 1) * dim <= features.len())
-    );
-    let base = features.as_ptr();
+    const V: usize = TILE / 16;
     for (g, group) in seeds.chunks(4).enumerate() {
-        let a: [*const f32; 4] =
-            std::array::from_fn(|q| base.wrapping_add(group[q.min(group.len() - 1)] as usize * dim));
-        for (o, j) in rows.clone().enumerate() {
-            let b = base.wrapping_add(j * dim);
-            let mut acc = [_mm512_setzero_ps(); 4];
-            let mut c = 0;
-            while c < body {
-                // SAFETY: rows j and every seed row lie inside `features` (asserted), c + 16 <= dim.
-                unsafe {
-                    let bv = _mm512_loadu_ps(b.add(c));
-                    for q in 0..4 {
-                        acc[q] = _mm512_add_ps(acc[q], _mm512_mul_ps(_mm512_loadu_ps(a[q].add(c)), bv));
-                    }
+        let a: [&[f32]; 4] = std::array::from_fn(|q| {
+            let s = group[q.min(group.len() - 1)] as usize;
+            &features[s * dim..(s + 1) * dim]
+        });
+        let mut acc = [[_mm512_setzero_ps(); V]; 4];
+        for (c, col) in tr.chunks_exact(TILE).enumerate() {
+            // SAFETY: `col` holds TILE = 16 V floats.
+            let r: [_; V] = std::array::from_fn(|v| unsafe { _mm512_loadu_ps(col.as_ptr().add(16 * v)) });
+            for q in 0..4 {
+                let b = _mm512_set1_ps(a[q][c]);
+                for v in 0..V {
+                    acc[q][v] = _mm512_fmadd_ps(b, r[v], acc[q][v]);
                 }
-                c += L;
             }
-            for q in 0..group.len() {
-                let mut v = _mm512_reduce_add_ps(acc[q]);
-                for c in body..dim {
-                    // SAFETY: as above, c < dim.
-                    v += unsafe { *a[q].add(c) * *b.add(c) };
-                }
-                tile[(g * 4 + q) * w + o] = v;
+        }
+        for (q, acc) in acc.iter().enumerate().take(group.len()) {
+            let out = &mut tile[(g * 4 + q) * TILE..(g * 4 + q + 1) * TILE];
+            for (v, &x) in acc.iter().enumerate() {
+                // SAFETY: `out` holds TILE = 16 V floats.
+                unsafe { _mm512_storeu_ps(out.as_mut_ptr().add(16 * v), x) };
             }
         }
     }
 }
 
+/// [`similarity_tile`] in portable code (vectorised by the compiler): the same blocking, a
+/// multiply and an add per step.
 #[inline(always)]
-fn similarity_tile_kernel(
-    features: &[f32],
-    dim: usize,
-    seeds: &[u32],
-    rows: std::ops::Range<usize>,
-    tile: &mut [f32],
-) {
-    const L: usize = 8;
-    let w = rows.len();
-    let row = |i: usize| &features[i * dim..(i + 1) * dim];
-    let body = dim / L * L;
-    let combine = |l: &[f32; L]| ((l[0] + l[4]) + (l[1] + l[5])) + ((l[2] + l[6]) + (l[3] + l[7]));
+fn similarity_tile_kernel(features: &[f32], dim: usize, seeds: &[u32], tr: &[f32], tile: &mut [f32]) {
     for (g, group) in seeds.chunks(4).enumerate() {
-        let a: [&[f32]; 4] = std::array::from_fn(|q| row(group[q.min(group.len() - 1)] as usize));
-        for (o, j) in rows.clone().enumerate() {
-            let b = row(j);
-            let mut acc = [[0.0f32; L]; 4];
-            for c in (0..body).step_by(L) {
-                let bb = &b[c..c + L];
-                for (q, aq) in a.iter().enumerate() {
-                    let aa = &aq[c..c + L];
-                    for l in 0..L {
-                        acc[q][l] += aa[l] * bb[l];
-                    }
+        let a: [&[f32]; 4] = std::array::from_fn(|q| {
+            let s = group[q.min(group.len() - 1)] as usize;
+            &features[s * dim..(s + 1) * dim]
+        });
+        let mut acc = [[0.0f32; TILE]; 4];
+        for (c, col) in tr.chunks_exact(TILE).enumerate() {
+            for q in 0..4 {
+                let b = a[q][c];
+                for (x, &r) in acc[q].iter_mut().zip(col) {
+                    *x += b * r;
                 }
             }
-            for (q, aq) in a.iter().enumerate().take(group.len()) {
-                let mut v = combine(&acc[q]);
-                for c in body..dim {
-                    v += aq[c] * b[c];
-                }
-                tile[(g * 4 + q) * w + o] = v;
-            }
+        }
+        for (q, acc) in acc.iter().enumerate().take(group.len()) {
+            tile[(g * 4 + q) * TILE..(g * 4 + q + 1) * TILE].copy_from_slice(acc);
         }
     }
 }
@@ -367,12 +413,28 @@ mod tests {
             let f: Vec<f32> = (0..n * dim).map(|_| r()).collect();
             let seeds: Vec<u32> = vec![5, 0, 149 % n as u32, 17, 3, 3, 64];
             let sims = seed_similarities(&f, dim, &seeds);
+            // The portable kernel on the first tile, whatever the CPU.
+            let mut tr = vec![0.0f32; dim * TILE];
+            for j in 0..n.min(TILE) {
+                for c in 0..dim {
+                    tr[c * TILE + j] = f[j * dim + c];
+                }
+            }
+            let mut portable = vec![0.0f32; seeds.len() * TILE];
+            similarity_tile_kernel(&f, dim, &seeds, &tr, &mut portable);
             for (q, &s) in seeds.iter().enumerate() {
                 for j in 0..n {
-                    let want =
-                        dot_lanes(&f[s as usize * dim..(s as usize + 1) * dim], &f[j * dim..(j + 1) * dim]);
-                    // Summed in another lane order than dot_lanes where AVX-512 is used.
-                    assert!((sims[q * n + j] - want).abs() <= 1e-5, "n {n} dim {dim} seed {s} j {j}");
+                    let (a, b) = (&f[s as usize * dim..(s as usize + 1) * dim], &f[j * dim..(j + 1) * dim]);
+                    let want = f64::from(dot_lanes(a, b));
+                    // Summed in another order than dot_lanes: an error bound of the sum's size.
+                    let bound =
+                        1e-6 * (1.0 + a.iter().zip(b).map(|(x, y)| f64::from((x * y).abs())).sum::<f64>());
+                    let got = f64::from(sims[q * n + j]);
+                    assert!((got - want).abs() <= bound, "n {n} dim {dim} seed {s} j {j}: {got} vs {want}");
+                    if j < TILE {
+                        let p = f64::from(portable[q * TILE + j]);
+                        assert!((p - want).abs() <= bound, "portable: n {n} dim {dim} seed {s} j {j}");
+                    }
                 }
             }
         }
@@ -380,6 +442,29 @@ mod tests {
 
     use super::*;
     use crate::solver::consistency::tests::noisy_problem;
+
+    #[test]
+    fn local_dots_are_the_symmetric_dot_products() {
+        let mut st = 9u64;
+        let mut r = || {
+            st = st.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+            ((st >> 40) as f32) / (1u64 << 24) as f32 - 0.5
+        };
+        for dim in [256usize, 21] {
+            let f: Vec<f32> = (0..90 * dim).map(|_| r()).collect();
+            let local: Vec<u32> = vec![7, 0, 3, 12, 40, 41, 89, 55, 56, 13, 2];
+            let m = local.len();
+            let d = local_dots(&f, dim, &local);
+            for a in 0..m {
+                for b in 0..m {
+                    let (x, y) = (&f[local[a] as usize * dim..][..dim], &f[local[b] as usize * dim..][..dim]);
+                    let bound = 1e-6 * (1.0 + x.iter().zip(y).map(|(p, q)| (p * q).abs()).sum::<f32>());
+                    assert!((d[a * m + b] - dot_lanes(x, y)).abs() <= bound, "dim {dim} a {a} b {b}");
+                    assert_eq!(d[a * m + b].to_bits(), d[b * m + a].to_bits());
+                }
+            }
+        }
+    }
 
     #[test]
     fn oracle_features_find_the_pose() {
