@@ -253,6 +253,20 @@ fn network(c: &mut Criterion) {
     g.bench_function("dfm_n5000", |b| {
         b.iter(|| dfm::solve(black_box(&corr), &out.features, 256, &out.confidence, &p))
     });
+    // DFM as the pipeline runs it: right after a forward (fresh features, caches and cores just
+    // used by ONNX Runtime), timing DFM only.
+    g.bench_function("dfm_after_forward_n5000", |b| {
+        b.iter_custom(|iters| {
+            let mut total = std::time::Duration::ZERO;
+            for _ in 0..iters {
+                let o = model.run(&rows, 0.1).unwrap();
+                let t = std::time::Instant::now();
+                black_box(dfm::solve(black_box(&corr), &o.features, 256, &o.confidence, &p));
+                total += t.elapsed();
+            }
+            total
+        })
+    });
     let r = Registrar::new(config).unwrap();
     g.bench_function("network_and_solver_n5000", |b| {
         b.iter(|| r.solve_correspondences(black_box(&corr), 0.1).unwrap())
