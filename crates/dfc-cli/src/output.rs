@@ -20,6 +20,7 @@ pub fn timings_json(r: &Registration, load_ms: f64) -> Value {
         "features": round(t.features_ms),
         "matching": round(t.matching_ms),
         "network": round(t.network_ms),
+        "model_load": round(t.model_load_ms),
         "solver": round(t.solver_ms),
         "refine": round(t.refine_ms),
         "total": round(t.total_ms),

@@ -34,7 +34,11 @@ pub struct Timings {
     pub matching_ms: f64,
     /// The DFC network's forward pass (method `dfc` only; 0 otherwise).
     pub network_ms: f64,
-    /// The robust solver, verification included (the network excluded).
+    /// Creating the network's ONNX Runtime session, the first time a process needs that model
+    /// (method `dfc` only; 0 once it is loaded).
+    #[serde(default)]
+    pub model_load_ms: f64,
+    /// The robust solver, verification included (the network and its loading excluded).
     pub solver_ms: f64,
     /// ICP.
     pub refine_ms: f64,
@@ -112,6 +116,8 @@ pub struct SolveOutcome {
     pub reason: Option<String>,
     /// Time of the network's forward pass, milliseconds (0 unless the method is `dfc`).
     pub network_ms: f64,
+    /// Time spent loading the model (its first use in the process), milliseconds.
+    pub model_load_ms: f64,
 }
 
 impl Registrar {
@@ -246,7 +252,8 @@ impl Registrar {
         let t = Instant::now();
         let mut outcome = self.solve_correspondences(&corr, tau)?;
         timings.network_ms = outcome.network_ms;
-        timings.solver_ms = ms(t) - outcome.network_ms;
+        timings.model_load_ms = outcome.model_load_ms;
+        timings.solver_ms = ms(t) - outcome.network_ms - outcome.model_load_ms;
         // Geometry that cannot determine a pose makes any answer unreliable.
         for (name, c) in [("source", &src), ("target", &tgt)] {
             if let Some(why) = degeneracy(&c.points, 0.5 * voxel) {
@@ -309,6 +316,7 @@ impl Registrar {
     pub fn solve_correspondences(&self, corr: &Correspondences, tau_m: f64) -> Result<SolveOutcome> {
         let s = &self.config.solver;
         let mut network_ms = 0.0;
+        let mut model_load_ms = 0.0;
         let result = match s.method {
             Method::Geometric => consistency::solve(
                 corr,
@@ -343,8 +351,10 @@ impl Registrar {
                 if corr.len() < 16 {
                     None
                 } else {
-                    // Loading (once per process) is not part of the network's time.
+                    // Loading (once per process) is timed apart from the forward.
+                    let t = Instant::now();
                     let model = network.model(tau_m)?;
+                    model_load_ms = ms(t);
                     let t = Instant::now();
                     let rows: Vec<[f32; 6]> = corr
                         .source
@@ -432,7 +442,7 @@ impl Registrar {
                 }
             }
         };
-        Ok(SolveOutcome { result, verified, reason, network_ms })
+        Ok(SolveOutcome { result, verified, reason, network_ms, model_load_ms })
     }
 }
 

@@ -112,7 +112,8 @@ fn register_corr(
             correspondences: corr,
             timings: Timings {
                 network_ms: outcome.network_ms,
-                solver_ms: solver_ms - outcome.network_ms,
+                model_load_ms: outcome.model_load_ms,
+                solver_ms: solver_ms - outcome.network_ms - outcome.model_load_ms,
                 total_ms: solver_ms,
                 ..Timings::default()
             },

@@ -33,6 +33,7 @@ fn timings_dict<'py>(py: Python<'py>, t: &Timings) -> PyResult<Bound<'py, PyDict
         ("features_ms", t.features_ms),
         ("matching_ms", t.matching_ms),
         ("network_ms", t.network_ms),
+        ("model_load_ms", t.model_load_ms),
         ("solver_ms", t.solver_ms),
         ("refine_ms", t.refine_ms),
         ("total_ms", t.total_ms),
@@ -115,6 +116,8 @@ impl PyRegistration {
             features_ms: get(&t, "features_ms")?,
             matching_ms: get(&t, "matching_ms")?,
             network_ms: get(&t, "network_ms")?,
+            // Absent from states pickled before it existed.
+            model_load_ms: if t.contains("model_load_ms")? { get(&t, "model_load_ms")? } else { 0.0 },
             solver_ms: get(&t, "solver_ms")?,
             refine_ms: get(&t, "refine_ms")?,
             total_ms: get(&t, "total_ms")?,
@@ -296,7 +299,7 @@ impl PyRegistration {
     }
 
     /// Wall time of each stage, milliseconds: downsample_ms, normals_ms, features_ms,
-    /// matching_ms, network_ms (method dfc), solver_ms, refine_ms, total_ms.
+    /// matching_ms, network_ms and model_load_ms (method dfc), solver_ms, refine_ms, total_ms.
     #[getter]
     fn timings<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         timings_dict(py, &self.inner.timings)

@@ -74,8 +74,8 @@ def test_result_fields(indoor):
     assert np.linalg.norm(moved - tgt[r.inlier_mask], axis=1).max() < r.inlier_threshold_m
     assert r.reason is None and r.icp_iterations > 0 and r.num_hypotheses > 0
     assert set(r.timings) == {
-        "downsample_ms", "normals_ms", "features_ms", "matching_ms", "network_ms", "solver_ms", "refine_ms",
-        "total_ms",
+        "downsample_ms", "normals_ms", "features_ms", "matching_ms", "network_ms", "model_load_ms", "solver_ms",
+        "refine_ms", "total_ms",
     }
     assert r.timings["total_ms"] >= r.timings["features_ms"] > 0
 

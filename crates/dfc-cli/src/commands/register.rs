@@ -111,7 +111,11 @@ pub fn run(cli: &Cli, args: &RegisterArgs) -> Result<u8> {
             tm.normals_ms,
             tm.features_ms,
             tm.matching_ms,
-            if tm.network_ms > 0.0 { format!("network {:.0}, ", tm.network_ms) } else { String::new() },
+            if tm.network_ms > 0.0 {
+                format!("model load {:.0}, network {:.0}, ", tm.model_load_ms, tm.network_ms)
+            } else {
+                String::new()
+            },
             tm.solver_ms,
             tm.refine_ms,
             r.num_source_points,

@@ -67,6 +67,15 @@ fn python_capi_dir() -> Option<PathBuf> {
 /// The places searched, in order, with a label each (before checking whether they exist).
 #[must_use]
 pub fn search_path(explicit: Option<&Path>) -> Vec<(String, PathBuf)> {
+    let mut out = fixed_places(explicit);
+    if let Some(capi) = python_capi_dir() {
+        out.push(("the onnxruntime Python package".to_string(), capi));
+    }
+    out
+}
+
+/// Every place of [`search_path`] but the Python package's (which takes starting Python).
+fn fixed_places(explicit: Option<&Path>) -> Vec<(String, PathBuf)> {
     let mut out = Vec::new();
     if let Some(p) = explicit {
         out.push(("the configured path".to_string(), p.to_path_buf()));
@@ -80,22 +89,21 @@ pub fn search_path(explicit: Option<&Path>) -> Vec<(String, PathBuf)> {
     }
     let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../third_party/onnxruntime");
     out.push(("the repository's third_party/onnxruntime".to_string(), repo));
-    if let Some(capi) = python_capi_dir() {
-        out.push(("the onnxruntime Python package".to_string(), capi));
-    }
     out
 }
 
-/// Finds the ONNX Runtime shared library (see the module docs for the order).
+/// Finds the ONNX Runtime shared library (see the module docs for the order). Python is started
+/// only if no earlier place has the library.
 ///
 /// # Errors
 /// [`Error::Config`] listing every place tried and how to get the library.
 pub fn find_onnxruntime(explicit: Option<&Path>) -> Result<PathBuf> {
+    if let Some(found) = fixed_places(explicit).iter().find_map(|(_, p)| resolve(p)) {
+        return Ok(found);
+    }
     let places = search_path(explicit);
-    for (_, p) in &places {
-        if let Some(found) = resolve(p) {
-            return Ok(found);
-        }
+    if let Some(found) = places.iter().find_map(|(_, p)| resolve(p)) {
+        return Ok(found);
     }
     let tried: Vec<String> = places.iter().map(|(label, p)| format!("{label} ({})", p.display())).collect();
     Err(Error::Config(format!(
