@@ -70,6 +70,13 @@ fn stages(c: &mut Criterion) {
         degree_stride: 1,
     };
     g.bench_function("solver_geometric", |b| b.iter(|| consistency::solve(black_box(&corr), &cp).unwrap()));
+    // The learned path (network + solver) on the same real correspondences.
+    let mut dfc_config = Config::preset("indoor").unwrap();
+    dfc_config.solver.method = Method::Dfc;
+    let dfc = Registrar::new(dfc_config).expect("the ONNX Runtime library (scripts/fetch_onnxruntime.sh)");
+    g.bench_function("network_and_solver_dfc", |b| {
+        b.iter(|| dfc.solve_correspondences(black_box(&corr), tau).unwrap())
+    });
     let strided = ConsistencyParams { degree_stride: 4, ..cp };
     g.bench_function("solver_geometric_degree_stride_4", |b| {
         b.iter(|| consistency::solve(black_box(&corr), &strided).unwrap())

@@ -214,9 +214,10 @@ pub fn seed_similarities(features: &[f32], dim: usize, seeds: &[u32]) -> Vec<f32
             let rows = t * TILE..((t + 1) * TILE).min(n);
             // Dimension-major, zero-padded to TILE columns.
             let mut tr = vec![0.0f32; dim * TILE];
-            for (o, j) in rows.clone().enumerate() {
-                for (c, &v) in features[j * dim..(j + 1) * dim].iter().enumerate() {
-                    tr[c * TILE + o] = v;
+            let block = &features[rows.start * dim..rows.end * dim];
+            for (c, col) in tr.chunks_exact_mut(TILE).enumerate() {
+                for (o, x) in col.iter_mut().take(rows.len()).enumerate() {
+                    *x = block[o * dim + c];
                 }
             }
             let mut tile = vec![0.0f32; s * TILE];
