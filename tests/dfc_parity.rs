@@ -18,6 +18,25 @@ fn max_diff(a: &[f32], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| (f64::from(*x) - y).abs()).fold(0.0, f64::max)
 }
 
+type Golden = std::collections::HashMap<String, (Vec<usize>, Vec<f64>)>;
+
+/// A golden file's correspondences (`models/` relative paths) through `model`, its confidences
+/// and features checked against the reference's within 1e-4 (`label` names the comparison in
+/// the output): the golden arrays, the rows, tau and the network's outputs.
+fn golden_forward(golden: &str, model: &str, label: &str) -> (Golden, Vec<[f32; 6]>, f64, ModelOutput) {
+    let g = dfc_tests::read_npz(&dfc_tests::models(golden));
+    let tau = g["tau"].1[0];
+    let rows = golden_rows(&g["corr"].1);
+    let lib = find_onnxruntime(None).expect("run scripts/fetch_onnxruntime.sh first");
+    let model = OnnxModel::load(&dfc_tests::models(model), &lib, 1).unwrap();
+    let out = model.run(&rows, tau as f32).unwrap();
+    let dc = max_diff(&out.confidence, &g["confidence"].1);
+    let df = max_diff(&out.features, &g["features"].1);
+    println!("{label}: confidence {dc:.2e}, features {df:.2e}");
+    assert!(dc < 1e-4 && df < 1e-4);
+    (g, rows, tau, out)
+}
+
 /// DFM with the reference's settings (`dfm.py` defaults, no refinement) on the network's outputs.
 fn golden_dfm(rows: &[[f32; 6]], tau: f64, out: &ModelOutput) -> DfmTrace {
     let c = Correspondences::from_points(
@@ -46,19 +65,9 @@ fn winner_diff(trace: &DfmTrace, want: &[f64]) -> f64 {
 
 #[test]
 fn rust_and_onnx_match_the_pytorch_reference() {
-    let g = dfc_tests::read_npz(&dfc_tests::models("golden/dfc_parity_n500.npz"));
-    let (shape, corr) = &g["corr"];
-    assert_eq!(shape, &vec![500, 6]);
-    let tau = g["tau"].1[0];
-    let rows = golden_rows(corr);
-
-    let lib = find_onnxruntime(None).expect("run scripts/fetch_onnxruntime.sh first");
-    let model = OnnxModel::load(&dfc_tests::models("golden/parity_model.onnx"), &lib, 1).unwrap();
-    let out = model.run(&rows, tau as f32).unwrap();
-    let dc = max_diff(&out.confidence, &g["confidence"].1);
-    let df = max_diff(&out.features, &g["features"].1);
-    println!("ONNX vs PyTorch: confidence {dc:.2e}, features {df:.2e}");
-    assert!(dc < 1e-4 && df < 1e-4);
+    let (g, rows, tau, out) =
+        golden_forward("golden/dfc_parity_n500.npz", "golden/parity_model.onnx", "ONNX vs PyTorch");
+    assert_eq!(g["corr"].0, vec![500, 6]);
 
     let trace = golden_dfm(&rows, tau, &out);
     let seeds: Vec<u32> = g["seeds"].1.iter().map(|&v| v as u32).collect();
@@ -136,17 +145,11 @@ fn rust_graph_matches_and_feeds_the_knn_input_model() {
 /// the Rust graph and the Rust compatibility degree feed it.
 #[test]
 fn shipped_indoor_model_matches_its_pytorch_reference() {
-    let g = dfc_tests::read_npz(&dfc_tests::models("golden/dfc_indoor_n500.npz"));
-    let (_, corr) = &g["corr"];
-    let tau = g["tau"].1[0];
-    let rows = golden_rows(corr);
-    let lib = find_onnxruntime(None).expect("run scripts/fetch_onnxruntime.sh first");
-    let model = OnnxModel::load(&dfc_tests::models("dfc_indoor.onnx"), &lib, 1).unwrap();
-    let out = model.run(&rows, tau as f32).unwrap();
-    let dc = max_diff(&out.confidence, &g["confidence"].1);
-    let df = max_diff(&out.features, &g["features"].1);
-    println!("shipped indoor model, Rust + ORT vs PyTorch: confidence {dc:.2e}, features {df:.2e}");
-    assert!(dc < 1e-4 && df < 1e-4);
+    let (g, rows, tau, out) = golden_forward(
+        "golden/dfc_indoor_n500.npz",
+        "dfc_indoor.onnx",
+        "shipped indoor model, Rust + ORT vs PyTorch",
+    );
     let trace = golden_dfm(&rows, tau, &out);
     let seeds: Vec<u32> = g["seeds"].1.iter().map(|&v| v as u32).collect();
     assert_eq!(trace.seeds, seeds, "seeds (confidence gap at the cut: {})", g["seed_conf_gap"].1[0]);

@@ -68,10 +68,13 @@ fn python_capi_dir() -> Option<PathBuf> {
 #[must_use]
 pub fn search_path(explicit: Option<&Path>) -> Vec<(String, PathBuf)> {
     let mut out = fixed_places(explicit);
-    if let Some(capi) = python_capi_dir() {
-        out.push(("the onnxruntime Python package".to_string(), capi));
-    }
+    out.extend(python_place());
     out
+}
+
+/// The last place of [`search_path`]: the `capi` folder of the Python package (starts Python).
+fn python_place() -> Option<(String, PathBuf)> {
+    python_capi_dir().map(|capi| ("the onnxruntime Python package".to_string(), capi))
 }
 
 /// Every place of [`search_path`] but the Python package's (which takes starting Python).
@@ -98,12 +101,15 @@ fn fixed_places(explicit: Option<&Path>) -> Vec<(String, PathBuf)> {
 /// # Errors
 /// [`Error::Config`] listing every place tried and how to get the library.
 pub fn find_onnxruntime(explicit: Option<&Path>) -> Result<PathBuf> {
-    if let Some(found) = fixed_places(explicit).iter().find_map(|(_, p)| resolve(p)) {
-        return Ok(found);
-    }
-    let places = search_path(explicit);
+    let mut places = fixed_places(explicit);
     if let Some(found) = places.iter().find_map(|(_, p)| resolve(p)) {
         return Ok(found);
+    }
+    if let Some(place) = python_place() {
+        if let Some(found) = resolve(&place.1) {
+            return Ok(found);
+        }
+        places.push(place);
     }
     let tried: Vec<String> = places.iter().map(|(label, p)| format!("{label} ({})", p.display())).collect();
     Err(Error::Config(format!(

@@ -212,14 +212,7 @@ pub fn seed_similarities(features: &[f32], dim: usize, seeds: &[u32]) -> Vec<f32
         .into_par_iter()
         .map(|t| {
             let rows = t * TILE..((t + 1) * TILE).min(n);
-            // Dimension-major, zero-padded to TILE columns.
-            let mut tr = vec![0.0f32; dim * TILE];
-            let block = &features[rows.start * dim..rows.end * dim];
-            for (c, col) in tr.chunks_exact_mut(TILE).enumerate() {
-                for (o, x) in col.iter_mut().take(rows.len()).enumerate() {
-                    *x = block[o * dim + c];
-                }
-            }
+            let tr = transposed_tile(features, dim, rows);
             let mut tile = vec![0.0f32; s * TILE];
             similarity_tile(features, dim, seeds, &tr, &mut tile);
             tile
@@ -237,7 +230,7 @@ pub fn seed_similarities(features: &[f32], dim: usize, seeds: &[u32]) -> Vec<f32
 }
 
 /// `f_a . f_b` for every pair of the local set (row-major `m x m`, symmetric; the diagonal too).
-/// Each product is computed once, for `a < b`, by [`dots4`]: four rows share each load of row a.
+/// Each product is computed once, for `a <= b`, by [`dots4`]: four rows share each load of row a.
 fn local_dots(features: &[f32], dim: usize, local: &[u32]) -> Vec<f32> {
     let m = local.len();
     let row = |i: usize| &features[local[i] as usize * dim..(local[i] as usize + 1) * dim];
@@ -306,6 +299,20 @@ unsafe fn avx512_dots4(a: &[f32], b: [&[f32]; 4]) -> [f32; 4] {
 
 /// Feature rows per similarity tile.
 const TILE: usize = 64;
+
+/// Rows `rows` (at most [`TILE`]) of the row-major `features`, dimension-major (`dim x TILE`,
+/// zero-padded). Filled column by column: contiguous stores, strided loads (row by row it was one
+/// scalar store per 256-byte stride, a fifth of DFM's time).
+fn transposed_tile(features: &[f32], dim: usize, rows: std::ops::Range<usize>) -> Vec<f32> {
+    let mut tr = vec![0.0f32; dim * TILE];
+    let block = &features[rows.start * dim..rows.end * dim];
+    for (c, col) in tr.chunks_exact_mut(TILE).enumerate() {
+        for (o, x) in col.iter_mut().take(rows.len()).enumerate() {
+            *x = block[o * dim + c];
+        }
+    }
+    tr
+}
 
 /// `tile[r * TILE + o] = f_{seeds[r]} . row o` of the transposed tile `tr` (`dim x TILE`).
 fn similarity_tile(features: &[f32], dim: usize, seeds: &[u32], tr: &[f32], tile: &mut [f32]) {
@@ -402,25 +409,27 @@ pub fn solve(
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+    use crate::solver::consistency::tests::noisy_problem;
+
+    /// A fixed sequence of values in [-0.5, 0.5).
+    fn uniform(seed: u64) -> impl FnMut() -> f32 {
+        let mut st = seed;
+        move || {
+            st = st.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+            ((st >> 40) as f32) / (1u64 << 24) as f32 - 0.5
+        }
+    }
 
     #[test]
     fn seed_similarities_equal_dot_products() {
-        let mut st = 3u64;
-        let mut r = || {
-            st = st.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
-            ((st >> 40) as f32) / (1u64 << 24) as f32 - 0.5
-        };
+        let mut r = uniform(3);
         for (n, dim) in [(150usize, 256usize), (70, 13)] {
             let f: Vec<f32> = (0..n * dim).map(|_| r()).collect();
             let seeds: Vec<u32> = vec![5, 0, 149 % n as u32, 17, 3, 3, 64];
             let sims = seed_similarities(&f, dim, &seeds);
             // The portable kernel on the first tile, whatever the CPU.
-            let mut tr = vec![0.0f32; dim * TILE];
-            for j in 0..n.min(TILE) {
-                for c in 0..dim {
-                    tr[c * TILE + j] = f[j * dim + c];
-                }
-            }
+            let tr = transposed_tile(&f, dim, 0..n.min(TILE));
             let mut portable = vec![0.0f32; seeds.len() * TILE];
             similarity_tile_kernel(&f, dim, &seeds, &tr, &mut portable);
             for (q, &s) in seeds.iter().enumerate() {
@@ -441,16 +450,9 @@ mod tests {
         }
     }
 
-    use super::*;
-    use crate::solver::consistency::tests::noisy_problem;
-
     #[test]
     fn local_dots_are_the_symmetric_dot_products() {
-        let mut st = 9u64;
-        let mut r = || {
-            st = st.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
-            ((st >> 40) as f32) / (1u64 << 24) as f32 - 0.5
-        };
+        let mut r = uniform(9);
         for dim in [256usize, 21] {
             let f: Vec<f32> = (0..90 * dim).map(|_| r()).collect();
             let local: Vec<u32> = vec![7, 0, 3, 12, 40, 41, 89, 55, 56, 13, 2];
