@@ -6,11 +6,14 @@ The ONNX model (opset 18, one file, weights inside, N symbolic):
 
     inputs:  correspondences  float32 [1, N, 6]   source xyz, target xyz, metres, raw
              tau_m            float32 [1]         the inlier threshold, metres
+             knn_index        int64   [1, N, k]   with --knn-input: the 6-D graph, built by the caller
+             degree           float32 [1, N]      degree_input networks: the compatibility degree
     outputs: features         float32 [1, N, 256] L2-normalised rows
              confidence       float32 [1, N]      sigmoid of the weighting head
 
-Normalisation and the 6-D kNN graph are inside the graph: Rust passes raw correspondences. N
-must be at least the graph's k (16).
+Normalisation is inside the graph (Rust passes raw correspondences); so is the 6-D kNN graph
+unless --knn-input. N must be at least the graph's k. `--knn-input` exports of
+`stride_axis="graph"` networks (the shipped ones) go through `inference.InferenceNet`.
 
 The golden file (`.npz`) holds fixed correspondences and what this PyTorch reference makes of
 them: `confidence`, `features`, `knn_index` (the 6-D graph), `seeds`, per seed its local set,
