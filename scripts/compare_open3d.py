@@ -28,7 +28,7 @@ result.
 
 Usage::
 
-    .venv-bench/bin/python scripts/compare_open3d.py /work/shared/data/real/pairs.tsv \\
+    .venv-bench/bin/python scripts/compare_open3d.py ../shared/data/real/pairs.tsv \\
         [--dfc target/release/dfc] [--dfc-no-icp] [--ransac-4m] [--fgr] [--seeds 0,1,2] [--datasets 3dmatch,kitti] \\
         [--limit N] [--threads 2] [--json out.json]
 """

@@ -16,7 +16,7 @@ integer key (kx, ky, kz).
 
 Usage::
 
-    python3 scripts/make_demo_data.py [--src /work/shared/data/real] [--out tests/data/demo]
+    python3 scripts/make_demo_data.py [--src ../shared/data/real] [--out tests/data/demo]
                                       [--voxel 0.025]
 """
 
@@ -138,8 +138,9 @@ def read_ground_truth(manifest: str, name: str) -> list[str]:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     here = os.path.dirname(os.path.abspath(__file__))
-    parser.add_argument("--src", default="/work/shared/data/real",
-                        help="shared real-data folder holding pairs.tsv and 3dmatch-redkitchen/")
+    parser.add_argument("--src", default=os.path.join(here, "..", "..", "shared", "data", "real"),
+                        help="shared real-data folder holding pairs.tsv and 3dmatch-redkitchen/ "
+                        "(default: ../shared/data/real, next to the repository root)")
     parser.add_argument("--out", default=os.path.join(here, "..", "tests", "data", "demo"),
                         help="output folder (default: tests/data/demo)")
     parser.add_argument("--voxel", type=float, default=0.025, help="voxel size in metres")
