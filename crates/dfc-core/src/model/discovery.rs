@@ -4,7 +4,8 @@
 //! 2. the `ORT_DYLIB_PATH` environment variable;
 //! 3. next to the running executable, then its `lib/` folder;
 //! 4. the repository's `third_party/onnxruntime/` (filled by `scripts/fetch_onnxruntime.sh`, which
-//!    takes the library out of the `onnxruntime` wheel on PyPI);
+//!    takes the library out of the `onnxruntime` wheel on PyPI), the repository being found at run
+//!    time (see [`repository_root`]: no build machine path is compiled in);
 //! 5. the `capi/` folder of an importable `onnxruntime` Python package (`python3`, or the
 //!    interpreter named by `DFC_PYTHON`), found without importing it.
 //!
@@ -64,6 +65,23 @@ fn python_capi_dir() -> Option<PathBuf> {
     (!dir.is_empty()).then(|| PathBuf::from(dir).join("capi"))
 }
 
+/// The checkout of this repository the running program belongs to, found at run time: the first
+/// folder above the executable that holds `crates/dfc-core/Cargo.toml` (which covers
+/// `target/release/dfc` and the test binaries in `target/debug/deps/`), else the folder two up from
+/// a `CARGO_MANIFEST_DIR` set in the environment (cargo sets it when it runs tests and binaries).
+/// `None` for an installed binary outside a checkout. Nothing is taken from the build machine at
+/// compile time, so the binary holds none of its paths.
+#[must_use]
+pub fn repository_root() -> Option<PathBuf> {
+    let is_root = |d: &Path| d.join("crates/dfc-core/Cargo.toml").is_file();
+    let exe = std::env::current_exe().ok();
+    if let Some(root) = exe.as_deref().and_then(Path::parent).and_then(|d| d.ancestors().find(|a| is_root(a))) {
+        return Some(root.to_path_buf());
+    }
+    let manifest = PathBuf::from(std::env::var_os("CARGO_MANIFEST_DIR")?);
+    manifest.ancestors().nth(2).filter(|a| is_root(a)).map(Path::to_path_buf)
+}
+
 /// The places searched, in order, with a label each (before checking whether they exist).
 #[must_use]
 pub fn search_path(explicit: Option<&Path>) -> Vec<(String, PathBuf)> {
@@ -90,8 +108,9 @@ fn fixed_places(explicit: Option<&Path>) -> Vec<(String, PathBuf)> {
         out.push(("next to the executable".to_string(), dir.clone()));
         out.push(("the executable's lib/ folder".to_string(), dir.join("lib")));
     }
-    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../third_party/onnxruntime");
-    out.push(("the repository's third_party/onnxruntime".to_string(), repo));
+    if let Some(root) = repository_root() {
+        out.push(("the repository's third_party/onnxruntime".to_string(), root.join("third_party/onnxruntime")));
+    }
     out
 }
 
@@ -123,6 +142,12 @@ mod tests {
     use super::*;
 
     #[test]
+    fn repository_found_at_run_time() {
+        let root = repository_root().expect("the test binary runs inside the checkout");
+        assert!(root.join("crates/dfc-core/src/model/discovery.rs").is_file(), "{}", root.display());
+    }
+
+    #[test]
     fn explicit_file_and_folder() {
         let dir = tempfile::tempdir().unwrap();
         let name = if cfg!(target_os = "windows") {
@@ -145,6 +170,7 @@ mod tests {
         let missing = dir.path().join("nothing-here");
         let places = search_path(Some(&missing));
         assert_eq!(places[0].1, missing);
+        // The test binary lives in this checkout's target/, so the repository is found.
         assert!(places.iter().any(|(l, _)| l.contains("third_party")));
         if let Err(e) = find_onnxruntime(Some(&missing)) {
             let msg = e.to_string();

@@ -3,7 +3,8 @@
 //! Without an explicit `model.path`, the model is chosen by the inlier threshold tau:
 //! [`INDOOR_MODEL`] when tau < [`OUTDOOR_TAU_M`], [`OUTDOOR_MODEL`] otherwise. Model files are
 //! looked for, in order, in `DFC_MODEL_DIR`, next to the executable and in its `models/` folder,
-//! and in the repository's `models/`; if none has it, the copy embedded in the library at build
+//! and in the repository's `models/` (the checkout found at run time,
+//! [`super::discovery::repository_root`]); if none has it, the copy embedded in the library at build
 //! time (see `build.rs`) is used.
 
 use std::collections::HashMap;
@@ -32,10 +33,9 @@ pub fn model_search_path() -> Vec<(String, PathBuf)> {
         out.push(("next to the executable".to_string(), dir.clone()));
         out.push(("the executable's models/ folder".to_string(), dir.join("models")));
     }
-    out.push((
-        "the repository's models/".to_string(),
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models"),
-    ));
+    if let Some(root) = super::discovery::repository_root() {
+        out.push(("the repository's models/".to_string(), root.join("models")));
+    }
     out
 }
 
