@@ -174,12 +174,32 @@ pub struct SynthArgs {
     #[arg(long, value_name = "KIND", default_value = "indoor")]
     pub kind: String,
     /// Number of pairs to generate.
-    #[arg(long, value_name = "N", required_unless_present = "stats")]
+    #[arg(long, value_name = "N", required_unless_present_any = ["stats", "from_real"])]
     pub pairs: Option<usize>,
-    /// Accepted overlap range LO-HI, fractions (default: 0.3-1 indoor and object, 0-1 outdoor).
-    /// Indoor pairs are labelled 3dmatch (overlap >= 0.3) or 3dlomatch.
+    /// Accepted overlap range LO-HI, fractions (default: 0.3-1 indoor and object, 0-1 outdoor;
+    /// 0.1-0.3 with --from-real). Indoor pairs are labelled 3dmatch (overlap >= 0.3) or 3dlomatch.
     #[arg(long, value_name = "LO-HI")]
     pub overlap: Option<String>,
+    /// Instead of generating, cut lower-overlap pairs out of the real pairs of this pairs.tsv
+    /// manifest (plane cuts, view cones, partial sweeps; the source moved by a random rigid
+    /// motion, the ground truth kept exact): DIR/pairs.tsv, DIR/crops.tsv, DIR/clouds/*.ply.
+    #[arg(long, value_name = "MANIFEST", conflicts_with_all = ["pairs", "stats", "kind", "noiseless"])]
+    pub from_real: Option<PathBuf>,
+    /// With --from-real: crops made from each manifest row (crops that cannot reach the
+    /// overlap range are skipped and reported).
+    #[arg(long, value_name = "N", default_value_t = 4, requires = "from_real")]
+    pub crops_per_pair: usize,
+    /// With --from-real: per-dataset crop counts overriding --crops-per-pair, by the input
+    /// rows' dataset label, for example `3dmatch=6,kitti=6,object=2` (0 leaves a dataset out).
+    #[arg(long, value_name = "LABEL=N,...", requires = "from_real")]
+    pub dataset_crops: Option<String>,
+    /// With --from-real: the least fraction of its points each cropped cloud keeps.
+    #[arg(long, value_name = "FRACTION", default_value_t = 0.3, requires = "from_real")]
+    pub min_keep: f64,
+    /// With --from-real: voxelise the clouds at this many protocol voxels (the row's voxel_m)
+    /// before cropping, to keep the files small (0: keep every point).
+    #[arg(long, value_name = "VOXELS", default_value_t = 0.5, requires = "from_real")]
+    pub downsample_voxels: f64,
     /// Master seed: the same seed and options give byte-identical files.
     #[arg(long, value_name = "S", default_value_t = 0)]
     pub seed: u64,

@@ -34,6 +34,7 @@
 //! assert!(p.iter().all(|c| c.is_finite()));
 //! ```
 
+pub mod crop;
 pub mod indoor;
 mod math;
 pub mod object;

@@ -1,10 +1,12 @@
-//! `dfc synth`: synthetic pairs with ground truth, and the realism statistics of a manifest.
+//! `dfc synth`: synthetic pairs with ground truth, lower-overlap pairs cropped from real ones
+//! (`--from-real`), and the realism statistics of a manifest.
 
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
+use dfc_synth::crop::{CropEvent, CropOptions, parse_dataset_crops, write_from_real};
 use dfc_synth::stats::pair_stats;
 use dfc_synth::{Kind, SynthOptions, parse_overlap, write_dataset};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -15,6 +17,9 @@ use crate::cli::{Cli, SynthArgs};
 pub fn run(cli: &Cli, args: &SynthArgs) -> Result<u8> {
     if let Some(manifest) = &args.stats {
         return stats(cli, manifest);
+    }
+    if let Some(manifest) = &args.from_real {
+        return from_real(cli, args, manifest);
     }
     let kind: Kind = args.kind.parse()?;
     let mut options = SynthOptions::new(kind, args.seed);
@@ -57,6 +62,85 @@ pub fn run(cli: &Cli, args: &SynthArgs) -> Result<u8> {
             "wrote {} pairs ({}) to {} in {secs:.1} s",
             specs.len(),
             counts.join(", "),
+            out.join("pairs.tsv").display()
+        );
+    }
+    Ok(0)
+}
+
+/// `dfc synth --from-real MANIFEST --out DIR`.
+fn from_real(cli: &Cli, args: &SynthArgs, manifest: &Path) -> Result<u8> {
+    let out = args.out.as_deref().context("--out DIR is required")?;
+    let options = CropOptions {
+        seed: args.seed,
+        crops_per_pair: args.crops_per_pair,
+        dataset_crops: args.dataset_crops.as_deref().map(parse_dataset_crops).transpose()?.unwrap_or_default(),
+        overlap: match &args.overlap {
+            Some(o) => parse_overlap(o)?,
+            None => (0.1, 0.3),
+        },
+        min_keep: args.min_keep,
+        downsample_voxels: args.downsample_voxels,
+        ..CropOptions::default()
+    };
+    options.validate()?;
+    let pairs = dfc_core::io::manifest::read_manifest(manifest, None)?;
+    if pairs.is_empty() {
+        bail!("{} lists no pairs", manifest.display());
+    }
+    let start = Instant::now();
+    let json = cli.json;
+    let summary = write_from_real(&pairs, out, &options, &|event| match event {
+        CropEvent::Prepared { name, overlap } => {
+            if !json {
+                eprintln!("{name}: uncropped overlap {overlap:.3}");
+            }
+        }
+        CropEvent::Written(r) => {
+            if !json {
+                eprintln!(
+                    "  {}: overlap {:.3} ({} {}, kept {:.0} % / {:.0} %, {} / {} points)",
+                    r.name,
+                    r.overlap,
+                    r.shape,
+                    r.mode,
+                    100.0 * r.source_kept,
+                    100.0 * r.target_kept,
+                    r.source_points,
+                    r.target_points
+                );
+            }
+        }
+        CropEvent::Skipped { name, reason } => eprintln!("  skipped {name}: {reason}"),
+    })
+    .with_context(|| format!("cannot crop the pairs of {} into {}", manifest.display(), out.display()))?;
+    let mut by_dataset: BTreeMap<&str, usize> = BTreeMap::new();
+    for s in &summary.specs {
+        *by_dataset.entry(s.dataset.as_str()).or_default() += 1;
+    }
+    let mut overlaps: Vec<f64> = summary.records.iter().map(|r| r.overlap).collect();
+    let median_overlap = median(&mut overlaps);
+    let secs = start.elapsed().as_secs_f64();
+    if json {
+        let counts: serde_json::Map<String, serde_json::Value> =
+            by_dataset.iter().map(|(k, v)| ((*k).to_string(), (*v).into())).collect();
+        let skipped: Vec<serde_json::Value> = summary
+            .skipped
+            .iter()
+            .map(|(n, r)| serde_json::json!({"name": n, "reason": r}))
+            .collect();
+        let msg = serde_json::json!({"type": "synth", "data": {
+            "from_real": manifest, "pairs": summary.specs.len(), "datasets": counts, "seed": args.seed,
+            "median_overlap": median_overlap, "skipped": skipped,
+            "manifest": out.join("pairs.tsv"), "seconds": secs}});
+        println!("{msg}");
+    } else {
+        let counts: Vec<String> = by_dataset.iter().map(|(k, v)| format!("{k}: {v}")).collect();
+        println!(
+            "wrote {} cropped pairs ({}; median overlap {median_overlap:.3}; {} skipped) to {} in {secs:.1} s",
+            summary.specs.len(),
+            counts.join(", "),
+            summary.skipped.len(),
             out.join("pairs.tsv").display()
         );
     }
