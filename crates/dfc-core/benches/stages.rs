@@ -8,7 +8,7 @@ use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use dfc_core::config::Method;
 use dfc_core::features::compute_fpfh;
 use dfc_core::geometry::{NormalOrientation, estimate_normals, voxel_down};
-use dfc_core::matching::{MatchOptions, PointIndex, match_features};
+use dfc_core::matching::{PointIndex, match_features};
 use dfc_core::refine::{IcpMethod, IcpParams, icp};
 use dfc_core::solver::consistency::{self, ConsistencyParams};
 use dfc_core::solver::ransac::{self, RansacParams};
@@ -46,7 +46,7 @@ fn stages(c: &mut Criterion) {
     g.bench_function("fpfh", |b| b.iter(|| compute_fpfh(&s.points, &sn, &si, 5.0 * voxel, 100)));
     let sf = compute_fpfh(&s.points, &sn, &si, 5.0 * voxel, 100);
     let tf = compute_fpfh(&t.points, &tn, &ti, 5.0 * voxel, 100);
-    let opts = MatchOptions { mutual: false, max_correspondences: 5000, seed: 0 };
+    let opts = dfc_core::config::MatchingConfig::default().options(0);
     g.bench_function("matching_5000", |b| {
         b.iter(|| match_features(&s.points, &sf, &t.points, &tf, &opts).unwrap())
     });

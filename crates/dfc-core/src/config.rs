@@ -85,13 +85,38 @@ impl Default for FeatureConfig {
 pub struct MatchingConfig {
     /// Keep only mutual nearest neighbours. Default false.
     pub mutual: bool,
-    /// At most this many correspondences (a seeded uniform subsample). Default 5000.
+    /// At most this many correspondences, chosen by `selection`. Default 5000.
     pub max_correspondences: usize,
+    /// Match in both directions (every source descriptor to its nearest target descriptor and
+    /// every target descriptor to its nearest source descriptor) and keep the union. Default false.
+    pub both_directions: bool,
+    /// How the cap chooses: `random` (a seeded uniform subsample) or `ratio` (the lowest
+    /// nearest / second-nearest descriptor distance ratios). Default `random`.
+    pub selection: crate::matching::Selection,
 }
 
 impl Default for MatchingConfig {
     fn default() -> Self {
-        Self { mutual: false, max_correspondences: 5000 }
+        Self {
+            mutual: false,
+            max_correspondences: 5000,
+            both_directions: false,
+            selection: crate::matching::Selection::Random,
+        }
+    }
+}
+
+impl MatchingConfig {
+    /// The matcher's options for these settings and the pipeline's `seed`.
+    #[must_use]
+    pub fn options(&self, seed: u64) -> crate::matching::MatchOptions {
+        crate::matching::MatchOptions {
+            mutual: self.mutual,
+            max_correspondences: self.max_correspondences,
+            seed,
+            both_directions: self.both_directions,
+            selection: self.selection,
+        }
     }
 }
 
@@ -104,6 +129,9 @@ pub enum Method {
     Geometric,
     /// RANSAC on correspondences.
     Ransac,
+    /// The second-order consistency solver for low-overlap pairs (SC2-PCR's compatibility on
+    /// the same seeds / local sets / weighted SVD skeleton; see `solver::sc2`).
+    Sc2,
     /// Deep feature consistency: the trained network's confidences and features, then deep
     /// feature matching (needs a model and the ONNX Runtime library, see [`ModelConfig`]).
     Dfc,
@@ -116,6 +144,7 @@ impl Method {
         match self {
             Self::Geometric => "geometric",
             Self::Ransac => "ransac",
+            Self::Sc2 => "sc2",
             Self::Dfc => "dfc",
         }
     }
@@ -128,9 +157,10 @@ impl std::str::FromStr for Method {
         match s {
             "geometric" => Ok(Self::Geometric),
             "ransac" => Ok(Self::Ransac),
+            "sc2" => Ok(Self::Sc2),
             "dfc" => Ok(Self::Dfc),
             other => Err(Error::Config(format!(
-                "unknown method `{other}` (expected `geometric`, `ransac` or `dfc`)"
+                "unknown method `{other}` (expected `geometric`, `sc2`, `ransac` or `dfc`)"
             ))),
         }
     }
@@ -160,6 +190,9 @@ pub struct SolverConfig {
     /// correspondence (n*n/stride pairs instead of n*n/2), then exact for the 3 x `num_seeds`
     /// best estimates (1: exact for all). Faster, but loses pairs (BENCHMARKS.md). Default 1.
     pub degree_stride: usize,
+    /// Second-order solver: seed candidates (the highest first-order degrees) re-ranked by their
+    /// second-order degree before seeds are chosen. Default 1000.
+    pub sc2_candidates: usize,
     /// RANSAC: most samples. Default 100000.
     pub ransac_max_iterations: usize,
     /// RANSAC: early-stop confidence. Default 0.999.
@@ -179,9 +212,47 @@ impl Default for SolverConfig {
             power_iterations: 20,
             refine_iterations: 20,
             degree_stride: 1,
+            sc2_candidates: 1000,
             ransac_max_iterations: 100_000,
             ransac_confidence: 0.999,
             ransac_edge_ratio: 0.9,
+        }
+    }
+}
+
+impl SolverConfig {
+    /// The consistency solver's parameters at inlier threshold `tau_m`, with seed
+    /// non-maximum suppression at `nms_radius_tau` thresholds.
+    #[must_use]
+    pub fn consistency_params(
+        &self,
+        tau_m: f64,
+        nms_radius_tau: f64,
+    ) -> crate::solver::consistency::ConsistencyParams {
+        crate::solver::consistency::ConsistencyParams {
+            num_seeds: self.num_seeds,
+            k: self.k,
+            sigma_m: self.sigma_tau * tau_m,
+            nms_radius_m: nms_radius_tau * tau_m,
+            inlier_threshold_m: tau_m,
+            power_iterations: self.power_iterations,
+            refine_iterations: self.refine_iterations,
+            degree_stride: self.degree_stride,
+        }
+    }
+
+    /// The second-order solver's parameters at inlier threshold `tau_m`.
+    #[must_use]
+    pub fn sc2_params(&self, tau_m: f64) -> crate::solver::sc2::Sc2Params {
+        crate::solver::sc2::Sc2Params {
+            num_seeds: self.num_seeds,
+            k: self.k,
+            sigma_m: self.sigma_tau * tau_m,
+            nms_radius_m: self.nms_radius_tau * tau_m,
+            inlier_threshold_m: tau_m,
+            power_iterations: self.power_iterations,
+            refine_iterations: self.refine_iterations,
+            candidates: self.sc2_candidates,
         }
     }
 }
@@ -195,11 +266,15 @@ pub struct VerifyConfig {
     pub inlier_threshold_m: Option<f64>,
     /// Fewest inlier correspondences for a verified result. Default 12.
     pub min_inliers: usize,
+    /// Largest ratio of the inliers of the best distinct runner-up pose to the winner's for a
+    /// verified result (above it the correspondences support two answers about equally: a
+    /// symmetric or repetitive scene). Default 1 (off).
+    pub max_runner_up_ratio: f64,
 }
 
 impl Default for VerifyConfig {
     fn default() -> Self {
-        Self { inlier_threshold_m: None, min_inliers: 12 }
+        Self { inlier_threshold_m: None, min_inliers: 12, max_runner_up_ratio: 1.0 }
     }
 }
 
@@ -230,6 +305,20 @@ impl Default for RefineConfig {
             max_iterations: 30,
             tolerance_rad: 1e-6,
             tolerance_m: 1e-6,
+        }
+    }
+}
+
+impl RefineConfig {
+    /// ICP's parameters at voxel size `voxel_m`.
+    #[must_use]
+    pub fn params(&self, voxel_m: f64) -> crate::refine::IcpParams {
+        crate::refine::IcpParams {
+            method: self.method,
+            max_correspondence_distance_m: self.max_correspondence_distance_voxels * voxel_m,
+            max_iterations: self.max_iterations,
+            tolerance_rad: self.tolerance_rad,
+            tolerance_m: self.tolerance_m,
         }
     }
 }

@@ -12,14 +12,16 @@ use crate::error::{Error, Result};
 use crate::features::compute_fpfh;
 use crate::geometry::voxel::count_voxels;
 use crate::geometry::{Transform, estimate_normals, voxel_down};
-use crate::matching::{MatchOptions, PointIndex, match_features};
+use crate::matching::{PointIndex, match_features};
 use crate::model::Network;
-use crate::refine::{IcpParams, icp};
+use crate::model::onnx::MIN_CORRESPONDENCES;
+use crate::refine::icp;
 use crate::solver::SolverResult;
-use crate::solver::consistency::{self, ConsistencyParams};
+use crate::solver::consistency;
 use crate::solver::dfm::{self, DfmParams};
 use crate::solver::ransac::{self, RansacParams};
-use crate::solver::verify::{degeneracy, principal_spreads};
+use crate::solver::sc2;
+use crate::solver::verify::{VerifyPolicy, degeneracy, verify};
 
 /// Wall time of each stage, milliseconds.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -84,6 +86,9 @@ pub struct Registration {
     pub icp_iterations: usize,
     /// Hypotheses the solver scored.
     pub num_hypotheses: usize,
+    /// The most correspondences another hypothesis explains among those the winner does not
+    /// (see `solver::verify::runner_up_inliers`; 0 for RANSAC, which keeps no hypotheses).
+    pub runner_up_inliers: usize,
     /// Per correspondence: inlier under the solver's transform.
     #[serde(skip)]
     pub inlier_mask: Vec<bool>,
@@ -99,6 +104,28 @@ pub struct Registration {
 pub struct Registrar {
     config: Config,
     network: Option<Arc<Network>>,
+}
+
+/// The front half of a registration ([`Registrar::correspondences`]): both clouds downsampled,
+/// with normals, and their putative correspondences; [`Registrar::register_prepared`] finishes it.
+#[derive(Debug)]
+pub struct Prepared {
+    /// The source after downsampling, with normals.
+    pub source: PointCloud,
+    /// The target after downsampling, with normals.
+    pub target: PointCloud,
+    /// A k-d tree over the target's points (for ICP and fitness).
+    pub target_index: PointIndex,
+    /// The putative correspondences.
+    pub correspondences: Correspondences,
+    /// The voxel size used, metres.
+    pub voxel_size_m: f64,
+    /// Whether it was chosen automatically.
+    pub voxel_auto: bool,
+    /// The inlier threshold tau, metres.
+    pub inlier_threshold_m: f64,
+    /// Times of the stages so far.
+    pub timings: Timings,
 }
 
 fn ms(since: Instant) -> f64 {
@@ -178,12 +205,22 @@ impl Registrar {
     }
 
     /// Registers `source` onto `target`: returns `target_from_source` and how far to trust it.
+    /// The two halves, [`Self::correspondences`] then [`Self::register_prepared`].
     ///
     /// # Errors
     /// [`Error::InvalidInput`] for an empty cloud, non-finite coordinates, or too few points
     /// after downsampling. A registration that finds no reliable transform is not an error: it
     /// returns `verified = false`.
     pub fn register(&self, source: &PointCloud, target: &PointCloud) -> Result<Registration> {
+        self.register_prepared(self.correspondences(source, target)?)
+    }
+
+    /// The front half of [`Self::register`]: validation, voxel choice, downsampling, normals,
+    /// FPFH and descriptor matching.
+    ///
+    /// # Errors
+    /// As [`Self::register`].
+    pub fn correspondences(&self, source: &PointCloud, target: &PointCloud) -> Result<Prepared> {
         let cfg = &self.config;
         let t0 = Instant::now();
         source.validate("source")?;
@@ -208,26 +245,10 @@ impl Registrar {
         let (si, ti) = (si?, ti?);
         let f = &cfg.features;
         let normal_radius = f.normal_radius_voxels * voxel;
-        let (sn, tn) = rayon::join(
-            || {
-                estimate_normals(
-                    &src.points,
-                    &si,
-                    normal_radius,
-                    f.normal_max_neighbors,
-                    f.normal_orientation,
-                )
-            },
-            || {
-                estimate_normals(
-                    &tgt.points,
-                    &ti,
-                    normal_radius,
-                    f.normal_max_neighbors,
-                    f.normal_orientation,
-                )
-            },
-        );
+        let normals = |c: &PointCloud, index: &PointIndex| {
+            estimate_normals(&c.points, index, normal_radius, f.normal_max_neighbors, f.normal_orientation)
+        };
+        let (sn, tn) = rayon::join(|| normals(&src, &si), || normals(&tgt, &ti));
         timings.normals_ms = ms(t);
 
         let t = Instant::now();
@@ -241,13 +262,39 @@ impl Registrar {
         timings.features_ms = ms(t);
 
         let t = Instant::now();
-        let options = MatchOptions {
-            mutual: cfg.matching.mutual,
-            max_correspondences: cfg.matching.max_correspondences,
-            seed: cfg.seed,
-        };
-        let corr = match_features(&src.points, &sf, &tgt.points, &tf, &options)?;
+        let corr = match_features(&src.points, &sf, &tgt.points, &tf, &cfg.matching.options(cfg.seed))?;
         timings.matching_ms = ms(t);
+        timings.total_ms = ms(t0);
+        Ok(Prepared {
+            source: src,
+            target: tgt,
+            target_index: ti,
+            correspondences: corr,
+            voxel_size_m: voxel,
+            voxel_auto,
+            inlier_threshold_m: tau,
+            timings,
+        })
+    }
+
+    /// The back half of [`Self::register`]: the solver, verification, ICP and the re-check of
+    /// the refined pose, on the output of [`Self::correspondences`].
+    ///
+    /// # Errors
+    /// Method `dfc` only: the model cannot be found, loaded or run.
+    pub fn register_prepared(&self, prepared: Prepared) -> Result<Registration> {
+        let cfg = &self.config;
+        let t0 = Instant::now();
+        let Prepared {
+            source: src,
+            target: tgt,
+            target_index: ti,
+            correspondences: corr,
+            voxel_size_m: voxel,
+            voxel_auto,
+            inlier_threshold_m: tau,
+            mut timings,
+        } = prepared;
 
         let t = Instant::now();
         let mut outcome = self.solve_correspondences(&corr, tau)?;
@@ -266,24 +313,30 @@ impl Registrar {
         let mut final_t = solver_t;
         let mut icp_iterations = 0;
         let t = Instant::now();
+        let (mut fitness, mut rmse_m) = overlap(&src.points, &ti, &solver_t, tau);
         if cfg.refine.enabled && outcome.result.is_some() {
-            let params = IcpParams {
-                method: cfg.refine.method,
-                max_correspondence_distance_m: cfg.refine.max_correspondence_distance_voxels * voxel,
-                max_iterations: cfg.refine.max_iterations,
-                tolerance_rad: cfg.refine.tolerance_rad,
-                tolerance_m: cfg.refine.tolerance_m,
-            };
-            let r = icp(&src.points, &tgt.points, tgt.normals.as_deref(), &ti, &solver_t, &params);
-            final_t = r.target_from_source;
-            icp_iterations = r.iterations;
+            let r = icp(
+                &src.points,
+                &tgt.points,
+                tgt.normals.as_deref(),
+                &ti,
+                &solver_t,
+                &cfg.refine.params(voxel),
+            );
+            // A refined pose is kept only if it explains the clouds at least as well as the
+            // solver's: ICP that slides away (far from the origin, on thin structure) is undone.
+            let (f, e) = overlap(&src.points, &ti, &r.target_from_source, tau);
+            if f >= fitness {
+                (final_t, fitness, rmse_m, icp_iterations) = (r.target_from_source, f, e, r.iterations);
+            }
         }
         timings.refine_ms = ms(t);
 
-        let (fitness, rmse_m) = overlap(&src.points, &ti, &final_t, tau);
-        let (num_inliers, inlier_mask, num_hypotheses) =
-            outcome.result.map_or((0, Vec::new(), 0), |r| (r.num_inliers, r.inlier_mask, r.num_hypotheses));
-        timings.total_ms = ms(t0);
+        let (num_inliers, inlier_mask, num_hypotheses, runner_up_inliers) =
+            outcome.result.map_or((0, Vec::new(), 0, 0), |r| {
+                (r.num_inliers, r.inlier_mask, r.num_hypotheses, r.runner_up_inliers)
+            });
+        timings.total_ms += ms(t0);
         Ok(Registration {
             target_from_source: final_t,
             verified: outcome.verified,
@@ -302,9 +355,56 @@ impl Registrar {
             solver_target_from_source: solver_t,
             icp_iterations,
             num_hypotheses,
+            runner_up_inliers,
             inlier_mask,
             correspondences: corr,
             timings,
+        })
+    }
+
+    /// The solver and verification on correspondences the caller brings (no clouds: no
+    /// downsampling, features or ICP; `fitness`, `rmse_m` and `voxel_size_m` are NaN), as a
+    /// [`Registration`]. `tau_m` is the inlier threshold.
+    ///
+    /// # Errors
+    /// Method `dfc` only: the model cannot be found, loaded or run.
+    pub fn register_correspondences(&self, corr: Correspondences, tau_m: f64) -> Result<Registration> {
+        let t0 = Instant::now();
+        let outcome = self.solve_correspondences(&corr, tau_m)?;
+        let solver_ms = ms(t0);
+        let n = corr.len();
+        let (t, num_inliers, inlier_mask, num_hypotheses, runner_up_inliers) =
+            outcome.result.map_or((Transform::IDENTITY, 0, vec![false; n], 0, 0), |r| {
+                (r.target_from_source, r.num_inliers, r.inlier_mask, r.num_hypotheses, r.runner_up_inliers)
+            });
+        Ok(Registration {
+            target_from_source: t,
+            verified: outcome.verified,
+            reason: outcome.reason,
+            fitness: f64::NAN,
+            rmse_m: f64::NAN,
+            num_correspondences: n,
+            num_inliers,
+            inlier_ratio: if n == 0 { 0.0 } else { num_inliers as f64 / n as f64 },
+            voxel_size_m: f64::NAN,
+            voxel_auto: false,
+            inlier_threshold_m: tau_m,
+            method: self.config.solver.method,
+            num_source_points: n,
+            num_target_points: n,
+            solver_target_from_source: t,
+            icp_iterations: 0,
+            num_hypotheses,
+            runner_up_inliers,
+            inlier_mask,
+            correspondences: corr,
+            timings: Timings {
+                network_ms: outcome.network_ms,
+                model_load_ms: outcome.model_load_ms,
+                solver_ms: solver_ms - outcome.network_ms - outcome.model_load_ms,
+                total_ms: solver_ms,
+                ..Timings::default()
+            },
         })
     }
 
@@ -318,19 +418,8 @@ impl Registrar {
         let mut network_ms = 0.0;
         let mut model_load_ms = 0.0;
         let result = match s.method {
-            Method::Geometric => consistency::solve(
-                corr,
-                &ConsistencyParams {
-                    num_seeds: s.num_seeds,
-                    k: s.k,
-                    sigma_m: s.sigma_tau * tau_m,
-                    nms_radius_m: s.nms_radius_tau * tau_m,
-                    inlier_threshold_m: tau_m,
-                    power_iterations: s.power_iterations,
-                    refine_iterations: s.refine_iterations,
-                    degree_stride: s.degree_stride,
-                },
-            ),
+            Method::Geometric => consistency::solve(corr, &s.consistency_params(tau_m, s.nms_radius_tau)),
+            Method::Sc2 => sc2::solve(corr, &s.sc2_params(tau_m)),
             Method::Ransac => ransac::solve(
                 corr,
                 &RansacParams {
@@ -347,8 +436,7 @@ impl Registrar {
                         "method `dfc` without a network (build the Registrar with Registrar::new)".into(),
                     )
                 })?;
-                // The network needs a graph of 16 neighbours; fewer correspondences cannot be solved.
-                if corr.len() < 16 {
+                if corr.len() < MIN_CORRESPONDENCES {
                     None
                 } else {
                     // Loading (once per process) is timed apart from the forward.
@@ -366,16 +454,7 @@ impl Registrar {
                     network_ms = ms(t);
                     let spatial = || {
                         let soa = crate::solver::compatibility::SoaCorrespondences::new(corr);
-                        let params = ConsistencyParams {
-                            num_seeds: s.num_seeds,
-                            k: s.k,
-                            sigma_m: s.sigma_tau * tau_m,
-                            nms_radius_m: self.config.model.seed_nms_radius_tau * tau_m,
-                            inlier_threshold_m: tau_m,
-                            power_iterations: s.power_iterations,
-                            refine_iterations: s.refine_iterations,
-                            degree_stride: s.degree_stride,
-                        };
+                        let params = s.consistency_params(tau_m, self.config.model.seed_nms_radius_tau);
                         consistency::solve_with_scores(corr, &soa, &out.confidence, &params)
                     };
                     let feature = || {
@@ -408,40 +487,12 @@ impl Registrar {
                 }
             }
         };
-        let min_inliers = self.config.verify.min_inliers;
-        let (verified, reason) = match &result {
-            None => (
-                false,
-                Some(format!(
-                    "only {} correspondences; at least {} are needed",
-                    corr.len(),
-                    if s.method == Method::Dfc { 16 } else { 3 }
-                )),
-            ),
-            Some(r) if r.num_inliers < min_inliers => (
-                false,
-                Some(format!(
-                    "only {} inlier correspondences (at least {min_inliers} needed)",
-                    r.num_inliers
-                )),
-            ),
-            Some(r) => {
-                let support: Vec<_> =
-                    corr.source.iter().zip(&r.inlier_mask).filter(|(_, m)| **m).map(|(p, _)| *p).collect();
-                let spread = principal_spreads(&support);
-                if spread[1] < tau_m {
-                    (
-                        false,
-                        Some(format!(
-                            "the inlier correspondences lie on a line (spread {:.3} m), so the rotation about it is not determined",
-                            spread[1]
-                        )),
-                    )
-                } else {
-                    (true, None)
-                }
-            }
+        let policy = VerifyPolicy {
+            min_inliers: self.config.verify.min_inliers,
+            max_runner_up_ratio: self.config.verify.max_runner_up_ratio,
+            min_correspondences: if s.method == Method::Dfc { MIN_CORRESPONDENCES } else { 3 },
         };
+        let (verified, reason) = verify(result.as_ref(), corr, tau_m, &policy);
         Ok(SolveOutcome { result, verified, reason, network_ms, model_load_ms })
     }
 }

@@ -88,14 +88,9 @@ pub fn py_to_value(obj: &Bound<'_, PyAny>, at: &str) -> PyResult<Value> {
 /// # Errors
 /// `ValueError` for another name.
 pub fn parse_method(name: &str) -> PyResult<Method> {
-    match name {
-        "geometric" => Ok(Method::Geometric),
-        "ransac" => Ok(Method::Ransac),
-        "dfc" => Ok(Method::Dfc),
-        other => Err(PyValueError::new_err(format!(
-            "`method` must be 'geometric', 'ransac' or 'dfc', got '{other}'"
-        ))),
-    }
+    name.parse().map_err(|_| {
+        PyValueError::new_err(format!("`method` must be 'geometric', 'sc2', 'ransac' or 'dfc', got '{name}'"))
+    })
 }
 
 /// Applies `model=` (a path to an ONNX model, or None for the shipped one): it implies method

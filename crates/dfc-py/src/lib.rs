@@ -26,10 +26,8 @@ mod stages;
 
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::time::Instant;
 
-use dfc_core::pipeline::Timings;
-use dfc_core::{Config, Correspondences, PointCloud, Registrar, Registration, Transform};
+use dfc_core::{Config, Correspondences, PointCloud, Registrar, Registration};
 use numpy::PyArray2;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
@@ -81,43 +79,8 @@ fn register_corr(
         )));
     }
     let r = py.detach(|| -> dfc_core::Result<Registration> {
-        let t0 = Instant::now();
         let corr = Correspondences::from_points(source, target)?;
-        let outcome = registrar.solve_correspondences(&corr, tau)?;
-        let solver_ms = t0.elapsed().as_secs_f64() * 1e3;
-        let n = corr.len();
-        let (t, num_inliers, inlier_mask, num_hypotheses) =
-            outcome.result.map_or((Transform::IDENTITY, 0, vec![false; n], 0), |r| {
-                (r.target_from_source, r.num_inliers, r.inlier_mask, r.num_hypotheses)
-            });
-        Ok(Registration {
-            target_from_source: t,
-            verified: outcome.verified,
-            reason: outcome.reason,
-            fitness: f64::NAN,
-            rmse_m: f64::NAN,
-            num_correspondences: n,
-            num_inliers,
-            inlier_ratio: if n == 0 { 0.0 } else { num_inliers as f64 / n as f64 },
-            voxel_size_m: f64::NAN,
-            voxel_auto: false,
-            inlier_threshold_m: tau,
-            method: registrar.config().solver.method,
-            num_source_points: n,
-            num_target_points: n,
-            solver_target_from_source: t,
-            icp_iterations: 0,
-            num_hypotheses,
-            inlier_mask,
-            correspondences: corr,
-            timings: Timings {
-                network_ms: outcome.network_ms,
-                model_load_ms: outcome.model_load_ms,
-                solver_ms: solver_ms - outcome.network_ms - outcome.model_load_ms,
-                total_ms: solver_ms,
-                ..Timings::default()
-            },
-        })
+        registrar.register_correspondences(corr, tau)
     });
     Ok(PyRegistration { inner: r.map_err(|e| to_py(e, Context::Data))? })
 }

@@ -94,6 +94,7 @@ impl PyRegistration {
         d.set_item("num_target_points", r.num_target_points)?;
         d.set_item("icp_iterations", r.icp_iterations)?;
         d.set_item("num_hypotheses", r.num_hypotheses)?;
+        d.set_item("runner_up_inliers", r.runner_up_inliers)?;
         d.set_item("solver_target_from_source", transform_list(py, &r.solver_target_from_source)?)?;
         d.set_item("timings", timings_dict(py, &r.timings)?)?;
         Ok(d)
@@ -101,14 +102,8 @@ impl PyRegistration {
 
     fn from_state_dict(d: &Bound<'_, PyDict>) -> PyResult<Registration> {
         let method: String = get(d, "method")?;
-        let method = match method.as_str() {
-            "geometric" => Method::Geometric,
-            "ransac" => Method::Ransac,
-            "dfc" => Method::Dfc,
-            other => {
-                return Err(PyValueError::new_err(format!("Registration state: unknown method `{other}`")));
-            }
-        };
+        let method: Method =
+            method.parse().map_err(|e| PyValueError::new_err(format!("Registration state: {e}")))?;
         let t: Bound<'_, PyDict> = get(d, "timings")?;
         let timings = Timings {
             downsample_ms: get(&t, "downsample_ms")?,
@@ -147,6 +142,12 @@ impl PyRegistration {
             solver_target_from_source: Transform::from_matrix(&get(d, "solver_target_from_source")?),
             icp_iterations: get(d, "icp_iterations")?,
             num_hypotheses: get(d, "num_hypotheses")?,
+            // Absent from states pickled before it existed.
+            runner_up_inliers: if d.contains("runner_up_inliers")? {
+                get(d, "runner_up_inliers")?
+            } else {
+                0
+            },
             inlier_mask: mask.iter().map(|&b| b != 0).collect(),
             correspondences,
             timings,
@@ -269,6 +270,12 @@ impl PyRegistration {
     #[getter]
     fn num_hypotheses(&self) -> usize {
         self.inner.num_hypotheses
+    }
+
+    /// The most inliers of a hypothesis that is a distinct answer from the winner (0 if none).
+    #[getter]
+    fn runner_up_inliers(&self) -> usize {
+        self.inner.runner_up_inliers
     }
 
     /// Per correspondence: whether it is an inlier under the solver's transform, bool (M,).

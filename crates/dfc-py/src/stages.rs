@@ -155,7 +155,12 @@ fn match_features<'py>(
     let max_correspondences = at_least_one("max_correspondences", max_correspondences)?;
     let sf = features_arg(source_features, "source_features")?;
     let tf = features_arg(target_features, "target_features")?;
-    let options = MatchOptions { mutual, max_correspondences, seed };
+    let options = MatchOptions {
+        mutual,
+        max_correspondences,
+        seed,
+        ..dfc_core::config::MatchingConfig::default().options(seed)
+    };
     let corr = py
         .detach(|| {
             // The matcher copies points into the result; indices are all that is returned here.

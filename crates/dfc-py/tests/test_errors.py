@@ -55,7 +55,7 @@ def test_empty_and_too_small_clouds():
     "kwargs, exc, expect",
     [
         ({"preset": "underwater"}, ValueError, "unknown preset `underwater`"),
-        ({"method": "icp"}, ValueError, "`method` must be 'geometric', 'ransac' or 'dfc', got 'icp'"),
+        ({"method": "icp"}, ValueError, "`method` must be 'geometric', 'sc2', 'ransac' or 'dfc', got 'icp'"),
         ({"voxel_size_m": -1.0}, ValueError, "voxel_size_m"),
         ({"voxel_size_m": float("nan")}, ValueError, "voxel_size_m"),
         ({"model": "no/such/model.onnx"}, FileNotFoundError, "no/such/model.onnx"),

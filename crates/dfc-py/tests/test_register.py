@@ -24,7 +24,7 @@ def test_defaults_register_the_demo_pair_within_thresholds(source, target, gt):
     assert r.voxel_auto and r.voxel_size_m > 0
 
 
-@pytest.mark.parametrize("method", ["geometric", "ransac", "dfc"])
+@pytest.mark.parametrize("method", ["geometric", "sc2", "ransac", "dfc"])
 def test_indoor_preset_every_method(source, target, gt, method):
     r = dfc.register(source, target, preset="indoor", method=method)
     assert r.verified, r.reason

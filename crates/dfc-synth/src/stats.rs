@@ -14,7 +14,7 @@
 
 use dfc_core::features::compute_fpfh;
 use dfc_core::geometry::{NormalOrientation, estimate_normals, voxel_down};
-use dfc_core::matching::{MatchOptions, PointIndex, match_features};
+use dfc_core::matching::{PointIndex, match_features};
 use dfc_core::{Point, PointCloud, Result, Transform};
 
 /// The overlap radius, in voxels.
@@ -120,7 +120,7 @@ pub fn pair_stats(
         &sf,
         &t.points,
         &tf,
-        &MatchOptions { mutual: false, max_correspondences: 5000, seed: 0 },
+        &dfc_core::config::MatchingConfig::default().options(0),
     )?;
     let m = target_from_source.to_f32();
     let thr2 = (inlier_m * inlier_m) as f32;

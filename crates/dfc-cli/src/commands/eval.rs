@@ -7,6 +7,7 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use dfc_core::io::manifest::{PairSpec, read_manifest};
 use dfc_core::metrics::{PoseError, pose_error, summarize};
+use dfc_core::solver::verify::count_inliers;
 use dfc_core::{PointCloud, Registrar};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use serde_json::json;
@@ -108,13 +109,18 @@ pub fn run(cli: &Cli, args: &EvalArgs) -> Result<u8> {
                 .with_context(|| format!("pair {}", p.name))?;
             let e = pose_error(&r.target_from_source, &p.target_from_source);
             let success = e.success(p.re_max_deg, p.te_max_m);
+            // How many of the correspondences the ground truth supports: the front end's quality.
+            let (gt_inliers, _) =
+                count_inliers(&r.correspondences, &p.target_from_source, r.inlier_threshold_m);
             let time_ms = r.timings.total_ms;
             if cli.json {
                 let line = json!({"type": "pair", "data": {
                     "name": p.name, "dataset": p.dataset, "method": name, "success": success,
                     "verified": r.verified, "re_deg": e.rotation_deg, "te_m": e.translation_m,
                     "time_ms": time_ms, "num_correspondences": r.num_correspondences,
-                    "num_inliers": r.num_inliers, "inlier_ratio": r.inlier_ratio, "fitness": r.fitness,
+                    "num_inliers": r.num_inliers, "runner_up_inliers": r.runner_up_inliers,
+                    "gt_inliers": gt_inliers,
+                    "inlier_ratio": r.inlier_ratio, "fitness": r.fitness, "reason": r.reason,
                     "voxel_size_m": r.voxel_size_m, "inlier_threshold_m": r.inlier_threshold_m,
                     "timings_ms": timings_json(&r, load_ms),
                 }});

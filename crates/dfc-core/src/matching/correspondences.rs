@@ -11,15 +11,32 @@ use crate::error::Result;
 use crate::features::Fpfh;
 use crate::matching::FeatureIndex;
 
+/// Which correspondences are kept when there are more than `max_correspondences`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Selection {
+    /// A seeded uniform subsample.
+    #[default]
+    Random,
+    /// Those with the lowest descriptor distance ratio `d1 / d2` (nearest over second-nearest,
+    /// Lowe's ratio): distinctive matches first.
+    Ratio,
+}
+
 /// Options of [`match_features`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MatchOptions {
     /// Keep only pairs that are each other's nearest neighbour.
     pub mutual: bool,
-    /// At most this many correspondences; more are subsampled uniformly (seeded).
+    /// At most this many correspondences.
     pub max_correspondences: usize,
     /// Seed of the subsample.
     pub seed: u64,
+    /// Also match every target descriptor to its nearest source descriptor, and keep the union
+    /// of both directions (no effect with `mutual`, which needs both anyway).
+    pub both_directions: bool,
+    /// How the cap on the count chooses.
+    pub selection: Selection,
 }
 
 /// A seeded uniform subsample of `0..n` of size `k` (all of them if `k >= n`), sorted.
@@ -49,8 +66,27 @@ pub fn match_features(
     target_features: &[Fpfh],
     options: &MatchOptions,
 ) -> Result<Correspondences> {
+    let pairs = if options.selection == Selection::Ratio || (options.both_directions && !options.mutual) {
+        ranked_pairs(source_features, target_features, options)?
+    } else {
+        random_pairs(source_features, target_features, options)?
+    };
+    Ok(Correspondences {
+        source: pairs.iter().map(|&(i, _)| source_points[i as usize]).collect(),
+        target: pairs.iter().map(|&(_, j)| target_points[j as usize]).collect(),
+        source_index: pairs.iter().map(|&(i, _)| i).collect(),
+        target_index: pairs.iter().map(|&(_, j)| j).collect(),
+    })
+}
+
+/// Nearest neighbours with a uniform seeded subsample as the cap.
+fn random_pairs(
+    source_features: &[Fpfh],
+    target_features: &[Fpfh],
+    options: &MatchOptions,
+) -> Result<Vec<(u32, u32)>> {
     let target_index = FeatureIndex::new(target_features)?;
-    let pairs: Vec<(u32, u32)> = if options.mutual {
+    Ok(if options.mutual {
         let source_index = FeatureIndex::new(source_features)?;
         let forward: Vec<u32> =
             source_features.par_iter().map(|f| target_index.nearest(f).map_or(u32::MAX, |r| r.0)).collect();
@@ -72,13 +108,61 @@ pub fn match_features(
             .par_iter()
             .filter_map(|&i| target_index.nearest(&source_features[i as usize]).map(|r| (i, r.0)))
             .collect()
-    };
-    Ok(Correspondences {
-        source: pairs.iter().map(|&(i, _)| source_points[i as usize]).collect(),
-        target: pairs.iter().map(|&(_, j)| target_points[j as usize]).collect(),
-        source_index: pairs.iter().map(|&(i, _)| i).collect(),
-        target_index: pairs.iter().map(|&(_, j)| j).collect(),
     })
+}
+
+/// Nearest neighbours of every source descriptor (and, with `both_directions` or `mutual`, of
+/// every target descriptor), each scored by its distance ratio; the union (or, with `mutual`,
+/// the intersection) of the directions, capped by the selection rule; sorted by (source, target).
+fn ranked_pairs(
+    source_features: &[Fpfh],
+    target_features: &[Fpfh],
+    options: &MatchOptions,
+) -> Result<Vec<(u32, u32)>> {
+    let ratio = |d1: f32, d2: f32| if d2 > 0.0 { (d1 / d2).sqrt() } else { 1.0 };
+    let target_index = FeatureIndex::new(target_features)?;
+    let forward: Vec<(u32, u32, f32)> = source_features
+        .par_iter()
+        .enumerate()
+        .filter_map(|(i, f)| target_index.nearest_two(f).map(|(j, d1, d2)| (i as u32, j, ratio(d1, d2))))
+        .collect();
+    let mut pairs: Vec<(u32, u32, f32)> = if options.both_directions || options.mutual {
+        let source_index = FeatureIndex::new(source_features)?;
+        let backward: Vec<(u32, u32, f32)> = target_features
+            .par_iter()
+            .enumerate()
+            .filter_map(|(j, f)| source_index.nearest_two(f).map(|(i, d1, d2)| (i, j as u32, ratio(d1, d2))))
+            .collect();
+        let mut all: Vec<(u32, u32, f32)> = forward.into_iter().chain(backward).collect();
+        all.sort_by(|a, b| (a.0, a.1).cmp(&(b.0, b.1)).then(a.2.total_cmp(&b.2)));
+        if options.mutual {
+            // A pair found from both sides appears twice, adjacent: keep those, once.
+            all.windows(2).filter(|w| (w[0].0, w[0].1) == (w[1].0, w[1].1)).map(|w| w[0]).collect()
+        } else {
+            // The union: the first (best-ratio) entry of each pair.
+            all.dedup_by(|b, a| (a.0, a.1) == (b.0, b.1));
+            all
+        }
+    } else {
+        forward
+    };
+    if pairs.len() > options.max_correspondences {
+        match options.selection {
+            Selection::Ratio => {
+                let by_ratio = |a: &(u32, u32, f32), b: &(u32, u32, f32)| {
+                    a.2.total_cmp(&b.2).then((a.0, a.1).cmp(&(b.0, b.1)))
+                };
+                pairs.select_nth_unstable_by(options.max_correspondences - 1, by_ratio);
+                pairs.truncate(options.max_correspondences);
+                pairs.sort_by(|a, b| (a.0, a.1).cmp(&(b.0, b.1)));
+            }
+            Selection::Random => {
+                let keep = subsample_indices(pairs.len(), options.max_correspondences, options.seed);
+                pairs = keep.into_iter().map(|k| pairs[k as usize]).collect();
+            }
+        }
+    }
+    Ok(pairs.into_iter().map(|(i, j, _)| (i, j)).collect())
 }
 
 #[cfg(test)]
@@ -96,7 +180,13 @@ mod tests {
             })
             .collect();
         let pts: Vec<Point> = (0..100).map(|i| [i as f32, 0.0, 0.0]).collect();
-        let opts = MatchOptions { mutual: true, max_correspondences: 5000, seed: 0 };
+        let opts = MatchOptions {
+            mutual: true,
+            max_correspondences: 5000,
+            seed: 0,
+            both_directions: false,
+            selection: Selection::Random,
+        };
         let c = match_features(&pts, &feats, &pts, &feats, &opts).unwrap();
         assert_eq!(c.len(), 100);
         assert!(c.source_index.iter().zip(&c.target_index).all(|(a, b)| a == b));
@@ -105,7 +195,13 @@ mod tests {
             &feats,
             &pts,
             &feats,
-            &MatchOptions { mutual: false, max_correspondences: 10, seed: 3 },
+            &MatchOptions {
+                mutual: false,
+                max_correspondences: 10,
+                seed: 3,
+                both_directions: false,
+                selection: Selection::Random,
+            },
         )
         .unwrap();
         assert_eq!(capped.len(), 10);
@@ -114,7 +210,13 @@ mod tests {
             &feats,
             &pts,
             &feats,
-            &MatchOptions { mutual: false, max_correspondences: 10, seed: 3 },
+            &MatchOptions {
+                mutual: false,
+                max_correspondences: 10,
+                seed: 3,
+                both_directions: false,
+                selection: Selection::Random,
+            },
         )
         .unwrap();
         assert_eq!(capped, again);

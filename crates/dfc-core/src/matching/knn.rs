@@ -196,6 +196,18 @@ impl FeatureIndex {
         let r = tree.query(&self.rotate(q)).nearest_one::<SquaredEuclidean<f32>>().execute();
         Some((r.item, r.distance))
     }
+
+    /// The nearest descriptor and the squared distance of the second nearest (`f32::INFINITY`
+    /// with one descriptor): `(index, squared distance, second squared distance)`.
+    #[must_use]
+    pub fn nearest_two(&self, q: &[f32; FPFH_DIM]) -> Option<(u32, f32, f32)> {
+        let tree = self.tree.as_ref()?;
+        let two =
+            tree.query(&self.rotate(q)).nearest_n::<SquaredEuclidean<f32>>(NonZeroUsize::new(2)?).execute();
+        let first = two.first()?;
+        let second = two.get(1).map_or(f32::INFINITY, |r| r.distance);
+        Some((first.item, first.distance, second))
+    }
 }
 
 #[cfg(test)]

@@ -3,5 +3,5 @@
 pub mod correspondences;
 pub mod knn;
 
-pub use correspondences::{MatchOptions, match_features};
+pub use correspondences::{MatchOptions, Selection, match_features};
 pub use knn::{FeatureIndex, PointIndex};

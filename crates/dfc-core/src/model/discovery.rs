@@ -75,7 +75,8 @@ fn python_capi_dir() -> Option<PathBuf> {
 pub fn repository_root() -> Option<PathBuf> {
     let is_root = |d: &Path| d.join("crates/dfc-core/Cargo.toml").is_file();
     let exe = std::env::current_exe().ok();
-    if let Some(root) = exe.as_deref().and_then(Path::parent).and_then(|d| d.ancestors().find(|a| is_root(a))) {
+    if let Some(root) = exe.as_deref().and_then(Path::parent).and_then(|d| d.ancestors().find(|a| is_root(a)))
+    {
         return Some(root.to_path_buf());
     }
     let manifest = PathBuf::from(std::env::var_os("CARGO_MANIFEST_DIR")?);
@@ -109,7 +110,10 @@ fn fixed_places(explicit: Option<&Path>) -> Vec<(String, PathBuf)> {
         out.push(("the executable's lib/ folder".to_string(), dir.join("lib")));
     }
     if let Some(root) = repository_root() {
-        out.push(("the repository's third_party/onnxruntime".to_string(), root.join("third_party/onnxruntime")));
+        out.push((
+            "the repository's third_party/onnxruntime".to_string(),
+            root.join("third_party/onnxruntime"),
+        ));
     }
     out
 }

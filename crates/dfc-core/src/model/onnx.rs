@@ -18,6 +18,9 @@ use crate::solver::compatibility::SoaCorrespondences;
 /// Feature width of the network.
 pub const FEATURE_DIM: usize = 256;
 
+/// Fewest correspondences the network takes: its kNN graph needs 16 neighbours per node.
+pub const MIN_CORRESPONDENCES: usize = 16;
+
 /// What the network returns for N correspondences.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ModelOutput {
@@ -117,9 +120,9 @@ impl OnnxModel {
     /// [`Error::Format`] naming the model if a run fails or its outputs have unexpected shapes.
     pub fn run(&self, correspondences: &[[f32; 6]], tau_m: f32) -> Result<ModelOutput> {
         let n = correspondences.len();
-        if n < 16 {
+        if n < MIN_CORRESPONDENCES {
             return Err(Error::InvalidInput(format!(
-                "the network needs at least 16 correspondences, got {n}"
+                "the network needs at least {MIN_CORRESPONDENCES} correspondences, got {n}"
             )));
         }
         let flat: Vec<f32> = correspondences.iter().flatten().copied().collect();

@@ -18,7 +18,7 @@ use rayon::prelude::*;
 use super::SolverResult;
 use super::compatibility::{SoaCorrespondences, dot_lanes};
 use super::svd::weighted_procrustes;
-use super::verify::inlier_mask;
+use super::verify::{Hypothesis, inlier_mask, runner_up_inliers};
 use crate::cloud::Correspondences;
 use crate::geometry::Transform;
 
@@ -111,7 +111,7 @@ pub fn solve_with_scores(
     let tau2 = (p.inlier_threshold_m * p.inlier_threshold_m) as f32;
 
     // One hypothesis per seed, in seed order.
-    let hypotheses: Vec<Option<(Transform, usize, f64)>> = seeds
+    let hypotheses: Vec<Hypothesis> = seeds
         .par_iter()
         .map_init(
             || (vec![0.0f32; n], Vec::<(f32, u32)>::with_capacity(k + 1)),
@@ -128,29 +128,22 @@ pub fn solve_with_scores(
                 let w = principal_vector(&mat, m, p.power_iterations);
                 let t = weighted_procrustes(&c.source, &c.target, &local, &w)?;
                 let (count, score) = soa.count_inliers(&t.to_f32(), tau2);
-                Some((t, count, score))
+                Some(Hypothesis { target_from_source: t, num_inliers: count, score })
             },
         )
+        .flatten()
         .collect();
 
-    let mut best: Option<(Transform, usize, f64)> = None;
-    for h in hypotheses.iter().flatten() {
-        let better = match &best {
-            None => true,
-            Some(b) => h.1 > b.1 || (h.1 == b.1 && h.2 > b.2),
-        };
-        if better {
-            best = Some(*h);
-        }
-    }
-    let (mut t, mut count, mut score) = best?;
-    (t, count, score) = refine(c, soa, t, count, score, p);
-    let _ = score;
+    let best = Hypothesis::best(&hypotheses)?;
+    let (t, count, _) = refine(c, soa, best.target_from_source, best.num_inliers, best.score, p);
+    let mask = inlier_mask(c, &t, p.inlier_threshold_m);
+    let runner_up = runner_up_inliers(c, &mask, &hypotheses, p.inlier_threshold_m);
     Some(SolverResult {
         target_from_source: t,
         num_inliers: count,
-        inlier_mask: inlier_mask(c, &t, p.inlier_threshold_m),
-        num_hypotheses: hypotheses.iter().flatten().count(),
+        inlier_mask: mask,
+        num_hypotheses: hypotheses.len(),
+        runner_up_inliers: runner_up,
     })
 }
 
@@ -311,18 +304,33 @@ fn sift_down(h: &mut [(f32, u32)], mut i: usize) {
     }
 }
 
-/// Iteratively reweighted least squares on the inliers of `t`.
+/// Iteratively reweighted least squares on the inliers of `t` ([`refine_hypothesis`] with the
+/// solver's parameters).
 pub(crate) fn refine(
+    c: &Correspondences,
+    soa: &SoaCorrespondences,
+    t: Transform,
+    count: usize,
+    score: f64,
+    p: &ConsistencyParams,
+) -> (Transform, usize, f64) {
+    refine_hypothesis(c, soa, t, count, score, p.inlier_threshold_m, p.refine_iterations)
+}
+
+/// Iteratively reweighted least squares on the inliers of `t` (threshold `tau` metres), weights
+/// `1 / (1 + (r / tau)^2)`, at most `iterations` steps, kept only while the inlier count (then
+/// the truncated score) grows.
+pub(crate) fn refine_hypothesis(
     c: &Correspondences,
     soa: &SoaCorrespondences,
     mut t: Transform,
     mut count: usize,
     mut score: f64,
-    p: &ConsistencyParams,
+    tau: f64,
+    iterations: usize,
 ) -> (Transform, usize, f64) {
-    let tau = p.inlier_threshold_m;
     let tau2 = tau * tau;
-    for _ in 0..p.refine_iterations {
+    for _ in 0..iterations {
         let m = t.to_f32();
         let mut idx = Vec::with_capacity(count);
         let mut w = Vec::with_capacity(count);

@@ -18,7 +18,7 @@ use super::SolverResult;
 use super::compatibility::{SoaCorrespondences, dot_lanes};
 use super::consistency::{local_set, principal_vector, top_k};
 use super::svd::weighted_procrustes;
-use super::verify::inlier_mask;
+use super::verify::{Hypothesis, inlier_mask, runner_up_inliers};
 use crate::cloud::Correspondences;
 use crate::geometry::Transform;
 
@@ -174,11 +174,17 @@ pub fn solve_traced(
     };
     let (t, count, _) =
         super::consistency::refine(c, &soa, winner, per_seed[best].3, per_seed[best].4, &params);
+    let mask = inlier_mask(c, &t, p.inlier_threshold_m);
+    let scored: Vec<Hypothesis> = per_seed
+        .iter()
+        .filter_map(|h| h.2.map(|t| Hypothesis { target_from_source: t, num_inliers: h.3, score: h.4 }))
+        .collect();
     let result = SolverResult {
         target_from_source: t,
         num_inliers: count,
-        inlier_mask: inlier_mask(c, &t, p.inlier_threshold_m),
-        num_hypotheses: per_seed.iter().filter(|h| h.2.is_some()).count(),
+        runner_up_inliers: runner_up_inliers(c, &mask, &scored, p.inlier_threshold_m),
+        inlier_mask: mask,
+        num_hypotheses: scored.len(),
     };
     let trace = DfmTrace {
         counts: per_seed.iter().map(|h| h.3).collect(),

@@ -3,6 +3,8 @@
 //! - [`consistency`]: the learning-free solver with the shape of the DFC back end: seeds scored by
 //!   spatial compatibility, non-maximum suppression, one local consistency matrix per seed, its
 //!   principal vector as weights, a weighted SVD per seed, verification, refinement.
+//! - [`sc2`]: the second-order variant for low-overlap pairs: hard compatibility as bit rows,
+//!   seeds and local sets ranked by shared compatible correspondences (SC2-PCR's measure).
 //! - [`ransac`]: RANSAC on correspondences, the classic baseline.
 //! - [`svd`]: weighted Procrustes, shared by both.
 //! - [`verify`]: inlier counting and degeneracy checks.
@@ -11,6 +13,7 @@ pub mod compatibility;
 pub mod consistency;
 pub mod dfm;
 pub mod ransac;
+pub mod sc2;
 pub mod svd;
 pub mod verify;
 
@@ -27,4 +30,7 @@ pub struct SolverResult {
     pub inlier_mask: Vec<bool>,
     /// Hypotheses that were scored.
     pub num_hypotheses: usize,
+    /// The most correspondences another hypothesis explains among those the winner does not
+    /// (see `solver::verify::runner_up_inliers`; 0 for RANSAC, which keeps no hypotheses).
+    pub runner_up_inliers: usize,
 }

@@ -122,6 +122,7 @@ pub fn solve(c: &Correspondences, p: &RansacParams) -> Option<SolverResult> {
         num_inliers: count,
         inlier_mask: inlier_mask(c, &t, p.inlier_threshold_m),
         num_hypotheses: scored,
+        runner_up_inliers: 0,
     })
 }
 

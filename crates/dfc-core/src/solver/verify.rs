@@ -1,6 +1,7 @@
 //! Hypothesis verification: inlier counting under a transform, and degeneracy checks that keep a
 //! solver from being confidently wrong on geometry that does not determine the pose.
 
+use super::SolverResult;
 use crate::cloud::{Correspondences, Point};
 use crate::geometry::Transform;
 use crate::geometry::eigen::sym_eigen3;
@@ -32,6 +33,124 @@ pub fn inlier_mask(c: &Correspondences, t: &Transform, tau_m: f64) -> Vec<bool> 
     let m = t.to_f32();
     let tau2 = (tau_m * tau_m) as f32;
     c.source.iter().zip(&c.target).map(|(x, y)| dist2(apply_f32(&m, *x), *y) < tau2).collect()
+}
+
+/// One scored hypothesis of a solver.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Hypothesis {
+    /// `target_from_source`.
+    pub target_from_source: Transform,
+    /// Correspondences with residual below the inlier threshold.
+    pub num_inliers: usize,
+    /// Truncated score `sum_i max(0, 1 - r_i^2 / tau^2)` (see [`count_inliers`]).
+    pub score: f64,
+}
+
+impl Hypothesis {
+    /// The winner: most inliers, ties to the higher truncated score, then to the earlier one.
+    #[must_use]
+    pub fn best(hypotheses: &[Self]) -> Option<Self> {
+        let mut best: Option<Self> = None;
+        for h in hypotheses {
+            if best.is_none_or(|b| {
+                h.num_inliers > b.num_inliers || (h.num_inliers == b.num_inliers && h.score > b.score)
+            }) {
+                best = Some(*h);
+            }
+        }
+        best
+    }
+}
+
+/// The most correspondences that any hypothesis explains among those the winner does not
+/// (residual below `tau_m` under the hypothesis, outside `mask`, the winner's inliers); 0 if
+/// none. This is the evidence for a second answer: near the chance level of the correspondence
+/// set when the winner is right, and as large as the winner's support when the scene is
+/// ambiguous (symmetric rooms, repeated structure) or the winner is itself a chance alignment.
+#[must_use]
+pub fn runner_up_inliers(c: &Correspondences, mask: &[bool], hypotheses: &[Hypothesis], tau_m: f64) -> usize {
+    use rayon::prelude::*;
+    let tau2 = (tau_m * tau_m) as f32;
+    hypotheses
+        .par_iter()
+        .map(|h| {
+            let m = h.target_from_source.to_f32();
+            c.source
+                .iter()
+                .zip(&c.target)
+                .zip(mask)
+                .filter(|((x, y), inlier)| !**inlier && dist2(apply_f32(&m, **x), **y) < tau2)
+                .count()
+        })
+        .max()
+        .unwrap_or(0)
+}
+
+/// When a solver's answer is trusted (`verified`): the policy, in one place.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VerifyPolicy {
+    /// Fewest inlier correspondences.
+    pub min_inliers: usize,
+    /// Largest ratio of the runner-up's inliers (the most correspondences another hypothesis
+    /// explains beyond the winner's, see [`runner_up_inliers`]) to the winner's: above it, the
+    /// winner stands no clearer of the chance level than a second answer.
+    pub max_runner_up_ratio: f64,
+    /// Fewest correspondences the solver takes (for the message when there are fewer).
+    pub min_correspondences: usize,
+}
+
+/// Whether `result` is trusted under `policy`, and if not, why: no result (too few
+/// correspondences), too few inliers, a runner-up nearly as well supported (an ambiguous
+/// scene), or inliers on a line (the rotation about it is free).
+#[must_use]
+pub fn verify(
+    result: Option<&SolverResult>,
+    corr: &Correspondences,
+    tau_m: f64,
+    policy: &VerifyPolicy,
+) -> (bool, Option<String>) {
+    let Some(r) = result else {
+        return (
+            false,
+            Some(format!(
+                "only {} correspondences; at least {} are needed",
+                corr.len(),
+                policy.min_correspondences
+            )),
+        );
+    };
+    if r.num_inliers < policy.min_inliers {
+        return (
+            false,
+            Some(format!(
+                "only {} inlier correspondences (at least {} needed)",
+                r.num_inliers, policy.min_inliers
+            )),
+        );
+    }
+    let ratio = r.runner_up_inliers as f64 / r.num_inliers as f64;
+    if ratio > policy.max_runner_up_ratio {
+        return (
+            false,
+            Some(format!(
+                "ambiguous: another pose explains {} other correspondences against the best one's {} (ratio {ratio:.2} > {:.2})",
+                r.runner_up_inliers, r.num_inliers, policy.max_runner_up_ratio
+            )),
+        );
+    }
+    let support: Vec<Point> =
+        corr.source.iter().zip(&r.inlier_mask).filter(|(_, m)| **m).map(|(p, _)| *p).collect();
+    let spread = principal_spreads(&support);
+    if spread[1] < tau_m {
+        return (
+            false,
+            Some(format!(
+                "the inlier correspondences lie on a line (spread {:.3} m), so the rotation about it is not determined",
+                spread[1]
+            )),
+        );
+    }
+    (true, None)
 }
 
 /// Standard deviations of `points` along their principal axes, ascending, in metres.

@@ -1,0 +1,414 @@
+//! The second-order consistency solver, for correspondence sets with 1-5 % inliers (low-overlap
+//! pairs). It follows SC2-PCR (Chen et al., CVPR 2022) on the skeleton of the DFC back end:
+//!
+//! 1. Hard compatibility: `b_ij = 1` when `| ||x_i - x_j|| - ||y_i - y_j|| | < sigma_m` (the
+//!    support of the soft compatibility of [`super::compatibility`]), stored as one bit row per
+//!    correspondence.
+//! 2. Second-order compatibility `sc2_ij = b_ij * |N(i) ∩ N(j)|`: the number of correspondences
+//!    compatible with both. Inliers are all compatible with each other, so two inliers share
+//!    every other inlier; an outlier shares with an inlier only what chance gives. One AND and
+//!    a popcount over the bit rows per pair.
+//! 3. Seeds: the `candidates` correspondences of highest first-order degree `|N(i)|`, re-ranked by
+//!    their second-order degree `sum_j sc2_ij` (the triangles through `i`), then the
+//!    `num_seeds` best with non-maximum suppression.
+//! 4. Per seed (rayon-parallel): its `k` neighbours of highest `sc2` with the seed; the local
+//!    second-order matrix of that set (common neighbours within the set); its principal vector
+//!    as weights; a weighted SVD gives one hypothesis.
+//! 5. The hypothesis with the most inliers (residual < `inlier_threshold_m`) wins, ties to the
+//!    smaller truncated residual sum; then reweighted refinement as in [`super::consistency`].
+//!
+//! The bit matrix takes `N * N / 8` bytes (3 MB at the default 5000 correspondences); above
+//! [`MAX_CORRESPONDENCES`] the solver refuses (returns `None`).
+
+use rayon::prelude::*;
+
+use super::SolverResult;
+use super::compatibility::SoaCorrespondences;
+use super::consistency::{principal_vector, refine_hypothesis, select_seeds};
+use super::svd::weighted_procrustes;
+use super::verify::{Hypothesis, inlier_mask, runner_up_inliers};
+use crate::cloud::Correspondences;
+
+/// The most correspondences the solver takes: its bit matrix is `N * N / 8` bytes (128 MB here).
+pub const MAX_CORRESPONDENCES: usize = 32_768;
+
+/// Parameters of the second-order solver.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sc2Params {
+    /// Seeds (hypotheses).
+    pub num_seeds: usize,
+    /// Neighbours per seed in its local set (at most 63: the local matrix uses one word a row).
+    pub k: usize,
+    /// Compatibility threshold on the length difference, metres.
+    pub sigma_m: f64,
+    /// Seed non-maximum-suppression radius, metres (0 disables it).
+    pub nms_radius_m: f64,
+    /// Inlier threshold tau, metres.
+    pub inlier_threshold_m: f64,
+    /// Power iterations for the principal vector.
+    pub power_iterations: usize,
+    /// Reweighted refinement steps of the best hypothesis.
+    pub refine_iterations: usize,
+    /// Seed candidates re-ranked by their second-order degree (the rest keep their place behind).
+    pub candidates: usize,
+}
+
+/// Hard compatibility as bit rows: row `i` has bit `j` set when `b_ij = 1` (never bit `i`).
+#[derive(Debug, Clone)]
+pub struct BitMatrix {
+    n: usize,
+    words: usize,
+    bits: Vec<u64>,
+}
+
+impl BitMatrix {
+    /// The hard compatibility of `soa` at threshold `sigma_m` (row by row, in parallel; the
+    /// result does not depend on the thread count).
+    #[must_use]
+    pub fn new(soa: &SoaCorrespondences, sigma_m: f64) -> Self {
+        let n = soa.len();
+        let words = n.div_ceil(64);
+        let inv_sigma2 = (1.0 / (sigma_m * sigma_m)) as f32;
+        let mut bits = vec![0u64; n * words];
+        bits.par_chunks_mut(words.max(1)).enumerate().for_each_init(
+            || vec![0.0f32; n],
+            |row, (i, out)| {
+                soa.row(i, inv_sigma2, row);
+                row[i] = 0.0;
+                pack_positive(row, out);
+            },
+        );
+        Self { n, words, bits }
+    }
+
+    /// Number of rows.
+    #[must_use]
+    pub fn len(&self) -> usize {
+        self.n
+    }
+
+    /// Whether there are none.
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.n == 0
+    }
+
+    /// Row `i`.
+    #[must_use]
+    pub fn row(&self, i: usize) -> &[u64] {
+        &self.bits[i * self.words..(i + 1) * self.words]
+    }
+
+    /// Whether `b_ij = 1`.
+    #[must_use]
+    pub fn get(&self, i: usize, j: usize) -> bool {
+        self.bits[i * self.words + j / 64] >> (j % 64) & 1 == 1
+    }
+
+    /// First-order degree `|N(i)|`.
+    #[must_use]
+    pub fn degree(&self, i: usize) -> u32 {
+        popcount(self.row(i))
+    }
+
+    /// `|N(i) ∩ N(j)|`.
+    #[must_use]
+    pub fn common(&self, i: usize, j: usize) -> u32 {
+        popcount_and(self.row(i), self.row(j))
+    }
+
+    /// The neighbours of `i`, ascending.
+    pub fn neighbours(&self, i: usize) -> impl Iterator<Item = usize> + '_ {
+        self.row(i).iter().enumerate().flat_map(|(w, &word)| {
+            let mut word = word;
+            std::iter::from_fn(move || {
+                if word == 0 {
+                    return None;
+                }
+                let b = word.trailing_zeros() as usize;
+                word &= word - 1;
+                Some(w * 64 + b)
+            })
+        })
+    }
+
+    /// Second-order degree of `i`: `sum_{j in N(i)} |N(i) ∩ N(j)|` (twice the triangles through `i`).
+    #[must_use]
+    pub fn second_order_degree(&self, i: usize) -> u64 {
+        self.neighbours(i).map(|j| u64::from(self.common(i, j))).sum()
+    }
+}
+
+/// Sets bit `j` of `out` for every `row[j] > 0`.
+fn pack_positive(row: &[f32], out: &mut [u64]) {
+    for (word, chunk) in out.iter_mut().zip(row.chunks(64)) {
+        let mut w = 0u64;
+        for (b, &v) in chunk.iter().enumerate() {
+            w |= u64::from(v > 0.0) << b;
+        }
+        *word = w;
+    }
+}
+
+/// Set bits of `a` (integer arithmetic: the same on every CPU, with or without `popcnt`).
+fn popcount(a: &[u64]) -> u32 {
+    popcnt_dispatch(|| a.iter().map(|w| w.count_ones()).sum())
+}
+
+/// Set bits of `a & b`.
+fn popcount_and(a: &[u64], b: &[u64]) -> u32 {
+    popcnt_dispatch(|| a.iter().zip(b).map(|(x, y)| (x & y).count_ones()).sum())
+}
+
+/// Runs `f` compiled with the `popcnt` instruction when the CPU has it (the x86-64 baseline does
+/// not; `count_ones` is then a dozen shifts and masks). Integer results: identical either way.
+#[inline(always)]
+fn popcnt_dispatch<T>(f: impl FnOnce() -> T) -> T {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "popcnt")]
+        fn with_popcnt<T>(f: impl FnOnce() -> T) -> T {
+            f()
+        }
+        if std::arch::is_x86_feature_detected!("popcnt") {
+            // SAFETY: the CPU supports POPCNT, checked on the line above.
+            #[allow(unsafe_code)]
+            return unsafe { with_popcnt(f) };
+        }
+    }
+    f()
+}
+
+/// Seed scores: the first-order degree for every correspondence, and for the `candidates` best
+/// of those, their second-order degree offset above every first-order score (so they rank first,
+/// in second-order order).
+fn seed_scores(bits: &BitMatrix, candidates: usize) -> Vec<f32> {
+    let n = bits.len();
+    let degrees: Vec<u32> = (0..n).into_par_iter().map(|i| bits.degree(i)).collect();
+    let mut order: Vec<u32> = (0..n as u32).collect();
+    let candidates = candidates.min(n);
+    if candidates > 0 && candidates < n {
+        order.select_nth_unstable_by(candidates - 1, |&a, &b| {
+            degrees[b as usize].cmp(&degrees[a as usize]).then(a.cmp(&b))
+        });
+    }
+    order.truncate(candidates);
+    let second: Vec<u64> = order.par_iter().map(|&i| bits.second_order_degree(i as usize)).collect();
+    let offset = n as f32 + 1.0;
+    let mut scores: Vec<f32> = degrees.iter().map(|&d| d as f32).collect();
+    for (&i, &s) in order.iter().zip(&second) {
+        // Ranked by the second-order degree, all above any first-order degree (< n).
+        scores[i as usize] = offset + s as f32;
+    }
+    scores
+}
+
+/// The `k` neighbours of `seed` with the most common neighbours with it (ties to the lower
+/// index), then the seed first: the local set, ascending after the seed.
+fn local_set(bits: &BitMatrix, seed: usize, k: usize) -> Vec<u32> {
+    let mut cand: Vec<(u32, u32)> = bits.neighbours(seed).map(|j| (bits.common(seed, j), j as u32)).collect();
+    let by_rank = |a: &(u32, u32), b: &(u32, u32)| b.0.cmp(&a.0).then(a.1.cmp(&b.1));
+    if cand.len() > k {
+        cand.select_nth_unstable_by(k - 1, by_rank);
+        cand.truncate(k);
+    }
+    let mut local: Vec<u32> = Vec::with_capacity(cand.len() + 1);
+    local.push(seed as u32);
+    local.extend(cand.iter().map(|&(_, j)| j));
+    local[1..].sort_unstable();
+    local
+}
+
+/// The local second-order matrix of `local` (at most 64 entries): `m_ab = b_ab * |{c in local:
+/// b_ac and b_bc}|`, row-major, zero diagonal.
+fn local_matrix(bits: &BitMatrix, local: &[u32]) -> Vec<f32> {
+    let m = local.len();
+    debug_assert!(m <= 64);
+    let masks: Vec<u64> = local
+        .iter()
+        .map(|&a| {
+            local
+                .iter()
+                .enumerate()
+                .fold(0u64, |acc, (c, &x)| acc | (u64::from(bits.get(a as usize, x as usize)) << c))
+        })
+        .collect();
+    let mut mat = vec![0.0f32; m * m];
+    for a in 0..m {
+        for b in (a + 1)..m {
+            if masks[a] >> b & 1 == 1 {
+                let v = (masks[a] & masks[b]).count_ones() as f32;
+                mat[a * m + b] = v;
+                mat[b * m + a] = v;
+            }
+        }
+    }
+    mat
+}
+
+/// Runs the solver. `None` with fewer than three correspondences, more than
+/// [`MAX_CORRESPONDENCES`], or no hypothesis.
+#[must_use]
+pub fn solve(c: &Correspondences, p: &Sc2Params) -> Option<SolverResult> {
+    let n = c.len();
+    if !(3..=MAX_CORRESPONDENCES).contains(&n) {
+        return None;
+    }
+    let soa = SoaCorrespondences::new(c);
+    let bits = BitMatrix::new(&soa, p.sigma_m);
+    let scores = seed_scores(&bits, p.candidates.max(p.num_seeds));
+    let seeds = select_seeds(c, &scores, p.num_seeds, p.nms_radius_m);
+    let k = p.k.clamp(2, 63).min(n - 1);
+    let tau2 = (p.inlier_threshold_m * p.inlier_threshold_m) as f32;
+
+    let hypotheses: Vec<Hypothesis> = seeds
+        .par_iter()
+        .filter_map(|&s| {
+            let local = local_set(&bits, s as usize, k);
+            if local.len() < 3 {
+                return None;
+            }
+            let mat = local_matrix(&bits, &local);
+            let w = principal_vector(&mat, local.len(), p.power_iterations);
+            let t = weighted_procrustes(&c.source, &c.target, &local, &w)?;
+            let (count, score) = soa.count_inliers(&t.to_f32(), tau2);
+            Some(Hypothesis { target_from_source: t, num_inliers: count, score })
+        })
+        .collect();
+
+    let best = Hypothesis::best(&hypotheses)?;
+    let (t, count, _) = refine_hypothesis(
+        c,
+        &soa,
+        best.target_from_source,
+        best.num_inliers,
+        best.score,
+        p.inlier_threshold_m,
+        p.refine_iterations,
+    );
+    let mask = inlier_mask(c, &t, p.inlier_threshold_m);
+    let runner_up = runner_up_inliers(c, &mask, &hypotheses, p.inlier_threshold_m);
+    Some(SolverResult {
+        target_from_source: t,
+        num_inliers: count,
+        inlier_mask: mask,
+        num_hypotheses: hypotheses.len(),
+        runner_up_inliers: runner_up,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cloud::Point;
+    use crate::geometry::Transform;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn params(tau: f64) -> Sc2Params {
+        Sc2Params {
+            num_seeds: 100,
+            k: 30,
+            sigma_m: tau,
+            nms_radius_m: tau,
+            inlier_threshold_m: tau,
+            power_iterations: 20,
+            refine_iterations: 20,
+            candidates: 400,
+        }
+    }
+
+    /// `n` correspondences of which `inliers` follow `truth` (with `noise_m` jitter) and the rest
+    /// pair random points of a 4 m room-sized box.
+    pub(crate) fn synthetic(
+        n: usize,
+        inliers: usize,
+        truth: &Transform,
+        noise_m: f32,
+        seed: u64,
+    ) -> Correspondences {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut c = Correspondences::default();
+        let mut pt = |rng: &mut ChaCha8Rng| -> Point {
+            [rng.random::<f32>() * 4.0, rng.random::<f32>() * 4.0, rng.random::<f32>() * 3.0]
+        };
+        for i in 0..n {
+            let x = pt(&mut rng);
+            let y = if i < inliers {
+                let y = truth.apply(x);
+                [
+                    y[0] + noise_m * (rng.random::<f32>() - 0.5),
+                    y[1] + noise_m * (rng.random::<f32>() - 0.5),
+                    y[2] + noise_m * (rng.random::<f32>() - 0.5),
+                ]
+            } else {
+                truth.apply(pt(&mut rng))
+            };
+            c.source.push(x);
+            c.target.push(y);
+            c.source_index.push(i as u32);
+            c.target_index.push(i as u32);
+        }
+        c
+    }
+
+    #[test]
+    fn bit_matrix_matches_the_soft_compatibility() {
+        let truth = Transform::from_axis_angle([0.3, 1.0, -0.2], 1.1, [0.5, -1.0, 2.0]);
+        let c = synthetic(300, 60, &truth, 0.02, 1);
+        let soa = SoaCorrespondences::new(&c);
+        let bits = BitMatrix::new(&soa, 0.1);
+        let inv = (1.0f64 / 0.01) as f32;
+        for i in 0..c.len() {
+            for j in 0..c.len() {
+                let want = i != j && soa.pair(i, j, inv) > 0.0;
+                assert_eq!(bits.get(i, j), want, "({i}, {j})");
+            }
+            let common_12 = (0..c.len()).filter(|&x| bits.get(i, x) && bits.get(7, x)).count() as u32;
+            assert_eq!(bits.common(i, 7), common_12);
+            assert_eq!(bits.neighbours(i).count() as u32, bits.degree(i));
+        }
+    }
+
+    #[test]
+    fn recovers_clean_correspondences_exactly() {
+        let truth = Transform::from_axis_angle([1.0, -0.4, 0.7], 2.2, [3.0, 0.5, -1.5]);
+        let c = synthetic(500, 500, &truth, 0.0, 2);
+        let r = solve(&c, &params(0.1)).unwrap();
+        let err = crate::metrics::pose_error(&r.target_from_source, &truth);
+        assert!(err.rotation_deg < 1e-3 && err.translation_m < 1e-4, "{err:?}");
+        assert_eq!(r.num_inliers, 500);
+    }
+
+    #[test]
+    fn finds_two_percent_inliers() {
+        // 98 % outliers: 100 inliers among 5000.
+        let truth = Transform::from_axis_angle([0.2, 0.9, 0.4], 0.8, [1.0, 2.0, 0.3]);
+        let c = synthetic(5000, 100, &truth, 0.04, 3);
+        let r = solve(&c, &params(0.1)).unwrap();
+        let err = crate::metrics::pose_error(&r.target_from_source, &truth);
+        assert!(err.rotation_deg < 2.0 && err.translation_m < 0.05, "{err:?}");
+        let found = r.inlier_mask[..100].iter().filter(|&&m| m).count();
+        assert!(found >= 95, "{found} of 100 inliers recovered");
+        assert!(r.num_inliers < 130, "{} inliers claimed", r.num_inliers);
+        // No other hypothesis explains nearly as much.
+        assert!(r.runner_up_inliers * 2 < r.num_inliers, "runner-up {}", r.runner_up_inliers);
+    }
+
+    #[test]
+    fn independent_of_thread_count() {
+        let truth = Transform::from_axis_angle([0.2, 0.9, 0.4], 0.8, [1.0, 2.0, 0.3]);
+        let c = synthetic(2000, 80, &truth, 0.04, 4);
+        let one = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap()
+            .install(|| solve(&c, &params(0.1)));
+        let two = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap()
+            .install(|| solve(&c, &params(0.1)));
+        assert_eq!(one, two);
+    }
+}
