@@ -25,10 +25,7 @@ fn tracked_text_files_hold_no_development_paths() {
     let out = match Command::new("git").arg("-C").arg(&root).args(["ls-files", "-z"]).output() {
         Ok(out) if out.status.success() => out,
         Ok(out) => {
-            println!(
-                "skipped: not a git checkout ({})",
-                String::from_utf8_lossy(&out.stderr).trim()
-            );
+            println!("skipped: not a git checkout ({})", String::from_utf8_lossy(&out.stderr).trim());
             return;
         }
         Err(e) => {

@@ -92,9 +92,15 @@ impl CropOptions {
     /// [`Error::Config`] for an empty overlap range or a parameter out of its domain.
     pub fn validate(&self) -> Result<()> {
         let (lo, hi) = self.overlap;
-        if !(lo.is_finite() && hi.is_finite() && (0.0..=1.0).contains(&lo) && (0.0..=1.0).contains(&hi) && lo < hi)
+        if !(lo.is_finite()
+            && hi.is_finite()
+            && (0.0..=1.0).contains(&lo)
+            && (0.0..=1.0).contains(&hi)
+            && lo < hi)
         {
-            return Err(Error::Config(format!("the overlap range must satisfy 0 <= lo < hi <= 1, got {lo}-{hi}")));
+            return Err(Error::Config(format!(
+                "the overlap range must satisfy 0 <= lo < hi <= 1, got {lo}-{hi}"
+            )));
         }
         if self.crops_per_pair == 0 {
             return Err(Error::Config("--crops-per-pair must be at least 1".into()));
@@ -106,7 +112,10 @@ impl CropOptions {
             return Err(Error::Config("max_attempts must be at least 1".into()));
         }
         if !(self.downsample_voxels.is_finite() && self.downsample_voxels >= 0.0) {
-            return Err(Error::Config(format!("downsample_voxels must be >= 0, got {}", self.downsample_voxels)));
+            return Err(Error::Config(format!(
+                "downsample_voxels must be >= 0, got {}",
+                self.downsample_voxels
+            )));
         }
         Ok(())
     }
@@ -352,7 +361,8 @@ impl PreparedPair {
         }
         let down = |c: &PointCloud| -> Result<Vec<Point>> {
             if options.downsample_voxels > 0.0 {
-                Ok(voxel_down(&PointCloud::new(c.points.clone()), options.downsample_voxels * voxel_m)?.points)
+                Ok(voxel_down(&PointCloud::new(c.points.clone()), options.downsample_voxels * voxel_m)?
+                    .points)
             } else {
                 Ok(c.points.clone())
             }
@@ -362,7 +372,8 @@ impl PreparedPair {
         if source_points.is_empty() || target_points.is_empty() {
             return Err(Error::InvalidInput("cannot crop an empty cloud".into()));
         }
-        let source_t: Vec<V3> = source_points.iter().map(|p| target_from_source.apply_f64(to_v3(*p))).collect();
+        let source_t: Vec<V3> =
+            source_points.iter().map(|p| target_from_source.apply_f64(to_v3(*p))).collect();
         let target_v: Vec<V3> = target_points.iter().map(|p| to_v3(*p)).collect();
         let overlap = stats::overlap_ratio(&source_points, &target_points, target_from_source, voxel_m)?;
 

@@ -37,7 +37,8 @@ fn room() -> Vec<[f64; 3]> {
     // A ball.
     for i in 0..40 {
         for j in 0..20 {
-            let (a, b) = (f64::from(i) * std::f64::consts::TAU / 40.0, f64::from(j) * std::f64::consts::PI / 20.0);
+            let (a, b) =
+                (f64::from(i) * std::f64::consts::TAU / 40.0, f64::from(j) * std::f64::consts::PI / 20.0);
             pts.push([2.0 + 0.3 * b.sin() * a.cos(), 1.8 + 0.3 * b.sin() * a.sin(), 0.5 + 0.3 * b.cos()]);
         }
     }
@@ -151,7 +152,8 @@ fn write_manifest(dir: &Path) -> std::path::PathBuf {
         target_from_source: gt,
     };
     let path = dir.join("pairs.tsv");
-    std::fs::write(&path, format_pairs_tsv(&[spec("room", "3dmatch"), spec("room2", "object")], dir)).unwrap();
+    std::fs::write(&path, format_pairs_tsv(&[spec("room", "3dmatch"), spec("room2", "object")], dir))
+        .unwrap();
     path
 }
 
@@ -175,7 +177,8 @@ fn same_seed_gives_identical_files_whatever_the_thread_count() {
     let manifest = write_manifest(input.path());
     let pairs = read_pairs_tsv(&manifest).unwrap();
     let o = CropOptions { crops_per_pair: 3, dataset_crops: vec![("object".into(), 2)], ..options(11) };
-    let (a, b, c) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let (a, b, c) =
+        (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     let sa = write_from_real(&pairs, a.path(), &o, &|_| {}).unwrap();
     let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
     one.install(|| write_from_real(&pairs, b.path(), &o, &|_| {})).unwrap();

@@ -74,7 +74,12 @@ fn from_real(cli: &Cli, args: &SynthArgs, manifest: &Path) -> Result<u8> {
     let options = CropOptions {
         seed: args.seed,
         crops_per_pair: args.crops_per_pair,
-        dataset_crops: args.dataset_crops.as_deref().map(parse_dataset_crops).transpose()?.unwrap_or_default(),
+        dataset_crops: args
+            .dataset_crops
+            .as_deref()
+            .map(parse_dataset_crops)
+            .transpose()?
+            .unwrap_or_default(),
         overlap: match &args.overlap {
             Some(o) => parse_overlap(o)?,
             None => (0.1, 0.3),
@@ -124,11 +129,8 @@ fn from_real(cli: &Cli, args: &SynthArgs, manifest: &Path) -> Result<u8> {
     if json {
         let counts: serde_json::Map<String, serde_json::Value> =
             by_dataset.iter().map(|(k, v)| ((*k).to_string(), (*v).into())).collect();
-        let skipped: Vec<serde_json::Value> = summary
-            .skipped
-            .iter()
-            .map(|(n, r)| serde_json::json!({"name": n, "reason": r}))
-            .collect();
+        let skipped: Vec<serde_json::Value> =
+            summary.skipped.iter().map(|(n, r)| serde_json::json!({"name": n, "reason": r})).collect();
         let msg = serde_json::json!({"type": "synth", "data": {
             "from_real": manifest, "pairs": summary.specs.len(), "datasets": counts, "seed": args.seed,
             "median_overlap": median_overlap, "skipped": skipped,
