@@ -91,9 +91,9 @@ pub struct RegisterArgs {
     pub source: PathBuf,
     /// The fixed cloud.
     pub target: PathBuf,
-    /// Solver: dfc (the trained network + deep feature matching; the default when its model and
-    /// ONNX Runtime are found and no --config is given), geometric (learning-free consistency,
-    /// the default otherwise) or ransac.
+    /// Solver: sc2 (second-order consistency, the default), geometric (first-order
+    /// consistency), dfc (the trained network + deep feature matching; needs ONNX Runtime) or
+    /// ransac.
     #[arg(long, value_name = "NAME")]
     pub method: Option<String>,
     /// Write the source, moved into the target frame, to this PLY file.
@@ -119,8 +119,8 @@ pub struct EvalArgs {
     /// Folder of the cloud_bin_*.ply fragments of a gt.log (default: beside it).
     #[arg(long, value_name = "DIR")]
     pub fragments: Option<PathBuf>,
-    /// Comma-separated solvers to compare in one run (geometric, ransac, dfc).
-    #[arg(long, value_name = "A,B", default_value = "geometric", value_delimiter = ',')]
+    /// Comma-separated solvers to compare in one run (sc2, geometric, dfc, ransac).
+    #[arg(long, value_name = "A,B", default_value = "sc2", value_delimiter = ',')]
     pub methods: Vec<String>,
     /// Only pairs whose dataset label is in this comma-separated list.
     #[arg(long, value_name = "A,B", value_delimiter = ',')]
@@ -141,7 +141,7 @@ pub struct SolveArgs {
     /// Inlier threshold tau, metres (10 cm for indoor scans, 60 cm for outdoor ones).
     #[arg(long, value_name = "METRES")]
     pub inlier_threshold_m: f64,
-    /// Solver: geometric (learning-free consistency, the default), ransac or dfc.
+    /// Solver: sc2 (second-order consistency, the default), geometric, dfc or ransac.
     #[arg(long, value_name = "NAME")]
     pub method: Option<String>,
     /// The ONNX model for method dfc (default: the shipped one for the inlier threshold).

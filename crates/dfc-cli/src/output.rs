@@ -38,6 +38,8 @@ pub fn registration_json(r: &Registration, load_ms: f64) -> serde_json::Map<Stri
         "rmse_m": r.rmse_m,
         "num_correspondences": r.num_correspondences,
         "num_inliers": r.num_inliers,
+        "runner_up_inliers": r.runner_up_inliers,
+        "overlap_inlier_ratio": r.overlap_inlier_ratio,
         "inlier_ratio": r.inlier_ratio,
         "voxel_size_m": r.voxel_size_m,
         "voxel_auto": r.voxel_auto,

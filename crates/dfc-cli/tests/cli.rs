@@ -39,7 +39,7 @@ fn register_demo_pair_plain_and_json() {
     }
     assert!(v["gt"]["re_deg"].as_f64().unwrap() < 5.0);
     assert!(v["gt"]["te_m"].as_f64().unwrap() < 0.1);
-    assert_eq!(v["method"], "dfc", "the default when the model and ONNX Runtime are found: {v}");
+    assert_eq!(v["method"], "sc2", "the default, whether or not ONNX Runtime is found: {v}");
     // Method dfc: the shipped indoor model (embedded) and the fetched runtime.
     let o = dfc(&["register", &s, &t, "--preset", "indoor", "--gt", &gt, "--json", "--method", "dfc"]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));

@@ -70,6 +70,8 @@ fn stages(c: &mut Criterion) {
         degree_stride: 1,
     };
     g.bench_function("solver_geometric", |b| b.iter(|| consistency::solve(black_box(&corr), &cp).unwrap()));
+    let sp = dfc_core::config::SolverConfig::default().sc2_params(tau);
+    g.bench_function("solver_sc2", |b| b.iter(|| dfc_core::solver::sc2::solve(black_box(&corr), &sp).unwrap()));
     // The learned path (network + solver) on the same real correspondences.
     let mut dfc_config = Config::preset("indoor").unwrap();
     dfc_config.solver.method = Method::Dfc;
@@ -146,7 +148,7 @@ fn stages(c: &mut Criterion) {
     let mut g = c.benchmark_group("pipeline");
     g.sample_size(10);
     g.throughput(Throughput::Elements((source.len() + target.len()) as u64));
-    for method in [Method::Geometric, Method::Ransac, Method::Dfc] {
+    for method in [Method::Sc2, Method::Geometric, Method::Ransac, Method::Dfc] {
         let mut config = Config::preset("indoor").unwrap();
         config.solver.method = method;
         let r = Registrar::new(config).unwrap();
@@ -199,6 +201,13 @@ fn solver_sweep(c: &mut Criterion) {
             };
             g.bench_function(format!("geometric_n{n}_seeds{seeds}"), |b| {
                 b.iter(|| consistency::solve(black_box(&corr), &cp).unwrap())
+            });
+        }
+        for inliers in [0.01f64, 0.05] {
+            let corr = synthetic(n, inliers, 1);
+            let sp = dfc_core::config::SolverConfig::default().sc2_params(tau);
+            g.bench_function(format!("sc2_n{n}_inliers{}pct", (inliers * 100.0).round()), |b| {
+                b.iter(|| dfc_core::solver::sc2::solve(black_box(&corr), &sp).unwrap())
             });
         }
         let rp = RansacParams {

@@ -125,12 +125,13 @@ impl MatchingConfig {
 #[serde(rename_all = "snake_case")]
 pub enum Method {
     /// The learning-free consistency solver (seeds, local consistency, weighted SVD).
-    #[default]
     Geometric,
     /// RANSAC on correspondences.
     Ransac,
     /// The second-order consistency solver for low-overlap pairs (SC2-PCR's compatibility on
-    /// the same seeds / local sets / weighted SVD skeleton; see `solver::sc2`).
+    /// the same seeds / local sets / weighted SVD skeleton; see `solver::sc2`). The default: it
+    /// registers the most pairs on every visible set (BENCHMARKS.md).
+    #[default]
     Sc2,
     /// Deep feature consistency: the trained network's confidences and features, then deep
     /// feature matching (needs a model and the ONNX Runtime library, see [`ModelConfig`]).
@@ -170,8 +171,7 @@ impl std::str::FromStr for Method {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SolverConfig {
-    /// The estimator. Default `geometric` (`dfc register` picks `dfc` when no method or config
-    /// file is given and the model and ONNX Runtime are found).
+    /// The estimator: `sc2`, `geometric`, `dfc` or `ransac`. Default `sc2`.
     pub method: Method,
     /// Consistency solver: seeds `N_S`. Default 200.
     pub num_seeds: usize,
@@ -204,7 +204,7 @@ pub struct SolverConfig {
 impl Default for SolverConfig {
     fn default() -> Self {
         Self {
-            method: Method::Geometric,
+            method: Method::Sc2,
             num_seeds: 200,
             k: 40,
             sigma_tau: 1.0,
@@ -268,13 +268,14 @@ pub struct VerifyConfig {
     pub min_inliers: usize,
     /// Largest ratio of the inliers of the best distinct runner-up pose to the winner's for a
     /// verified result (above it the correspondences support two answers about equally: a
-    /// symmetric or repetitive scene). Default 1 (off).
+    /// symmetric or repetitive scene, or a winner no clearer of chance than a second answer).
+    /// Default 0.65, calibrated on the visible real and cropped-real sets (BENCHMARKS.md).
     pub max_runner_up_ratio: f64,
 }
 
 impl Default for VerifyConfig {
     fn default() -> Self {
-        Self { inlier_threshold_m: None, min_inliers: 12, max_runner_up_ratio: 1.0 }
+        Self { inlier_threshold_m: None, min_inliers: 12, max_runner_up_ratio: 0.65 }
     }
 }
 
@@ -462,6 +463,9 @@ impl Config {
         if !(self.model.seed_nms_radius_tau.is_finite() && self.model.seed_nms_radius_tau >= 0.0) {
             return Err(Error::Config("`model.seed_nms_radius_tau` must be >= 0".into()));
         }
+        if !(0.0..=1.0).contains(&self.verify.max_runner_up_ratio) {
+            return Err(Error::Config("`verify.max_runner_up_ratio` must be in [0, 1]".into()));
+        }
         if !(0.0..1.0).contains(&self.solver.ransac_confidence) {
             return Err(Error::Config("`solver.ransac_confidence` must be in [0, 1)".into()));
         }
@@ -476,6 +480,7 @@ impl Config {
             ("solver.num_seeds", self.solver.num_seeds),
             ("solver.k", self.solver.k),
             ("solver.degree_stride", self.solver.degree_stride),
+            ("solver.sc2_candidates", self.solver.sc2_candidates),
         ] {
             if v == 0 {
                 return Err(Error::Config(format!("`{name}` must be at least 1")));

@@ -62,6 +62,10 @@ pub struct Registration {
     pub fitness: f64,
     /// RMS distance of those points to their nearest target points, metres.
     pub rmse_m: f64,
+    /// Of the correspondences whose source point the final transform brings within the inlier
+    /// threshold of the target cloud, the fraction it brings within that threshold of its own
+    /// match: how well the pose explains the matches where it claims overlap (NaN without clouds).
+    pub overlap_inlier_ratio: f64,
     /// Putative correspondences the solver saw.
     pub num_correspondences: usize,
     /// Correspondences within the inlier threshold under the solver's transform.
@@ -105,6 +109,9 @@ pub struct Registrar {
     config: Config,
     network: Option<Arc<Network>>,
 }
+
+/// ICP's pose is kept when its fitness is at least this fraction of the solver pose's.
+pub const ICP_KEEP_FITNESS: f64 = 0.9;
 
 /// The front half of a registration ([`Registrar::correspondences`]): both clouds downsampled,
 /// with normals, and their putative correspondences; [`Registrar::register_prepared`] finishes it.
@@ -323,14 +330,16 @@ impl Registrar {
                 &solver_t,
                 &cfg.refine.params(voxel),
             );
-            // A refined pose is kept only if it explains the clouds at least as well as the
-            // solver's: ICP that slides away (far from the origin, on thin structure) is undone.
+            // A refined pose is kept unless it explains clearly fewer points than the solver's
+            // (ICP that slides away, on thin structure or far from the origin, loses most of
+            // them; a converging one may lose a few at the threshold's edge while getting closer).
             let (f, e) = overlap(&src.points, &ti, &r.target_from_source, tau);
-            if f >= fitness {
+            if f >= ICP_KEEP_FITNESS * fitness {
                 (final_t, fitness, rmse_m, icp_iterations) = (r.target_from_source, f, e, r.iterations);
             }
         }
         timings.refine_ms = ms(t);
+        let overlap_inlier_ratio = overlap_inlier_ratio(&corr, &ti, &final_t, tau);
 
         let (num_inliers, inlier_mask, num_hypotheses, runner_up_inliers) =
             outcome.result.map_or((0, Vec::new(), 0, 0), |r| {
@@ -343,6 +352,7 @@ impl Registrar {
             reason: outcome.reason,
             fitness,
             rmse_m,
+            overlap_inlier_ratio,
             num_correspondences: corr.len(),
             num_inliers,
             inlier_ratio: if corr.is_empty() { 0.0 } else { num_inliers as f64 / corr.len() as f64 },
@@ -383,6 +393,7 @@ impl Registrar {
             reason: outcome.reason,
             fitness: f64::NAN,
             rmse_m: f64::NAN,
+            overlap_inlier_ratio: f64::NAN,
             num_correspondences: n,
             num_inliers,
             inlier_ratio: if n == 0 { 0.0 } else { num_inliers as f64 / n as f64 },
@@ -495,6 +506,26 @@ impl Registrar {
         let (verified, reason) = verify(result.as_ref(), corr, tau_m, &policy);
         Ok(SolveOutcome { result, verified, reason, network_ms, model_load_ms })
     }
+}
+
+/// Of the correspondences whose source point `t` moves within `tau_m` of an indexed (target)
+/// point, the fraction it moves within `tau_m` of its own target point (0 if none is near).
+fn overlap_inlier_ratio(corr: &Correspondences, index: &PointIndex, t: &Transform, tau_m: f64) -> f64 {
+    use rayon::prelude::*;
+    let tau2 = (tau_m * tau_m) as f32;
+    let m = t.to_f32();
+    let (near, inliers) = corr
+        .source
+        .par_iter()
+        .zip(&corr.target)
+        .map(|(x, y)| {
+            let p = crate::geometry::transform::apply_f32(&m, *x);
+            let inlier = crate::geometry::transform::dist2(p, *y) < tau2;
+            let near = inlier || index.nearest(&p).is_some_and(|r| r.1 < tau2);
+            (usize::from(near), usize::from(inlier))
+        })
+        .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+    if near == 0 { 0.0 } else { inliers as f64 / near as f64 }
 }
 
 /// Fraction of `points` (moved by `t`) with an indexed point within `tau_m`, and their RMS

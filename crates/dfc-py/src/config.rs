@@ -83,7 +83,7 @@ pub fn py_to_value(obj: &Bound<'_, PyAny>, at: &str) -> PyResult<Value> {
     )))
 }
 
-/// Parses a method name: `geometric`, `ransac` or `dfc`.
+/// Parses a method name: `sc2`, `geometric`, `ransac` or `dfc`.
 ///
 /// # Errors
 /// `ValueError` for another name.
@@ -248,7 +248,7 @@ impl PyConfig {
         self.inner.seed
     }
 
-    /// The solver: 'geometric' or 'ransac'.
+    /// The solver: 'sc2', 'geometric', 'ransac' or 'dfc'.
     #[getter]
     fn method(&self) -> &'static str {
         self.inner.solver.method.name()

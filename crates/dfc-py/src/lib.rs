@@ -146,7 +146,7 @@ impl PyRegistrar {
 /// `target_from_source`, whether it is verified, and diagnostics. The GIL is released meanwhile.
 ///
 /// `preset`: 'indoor', 'outdoor', 'object' or None (defaults: the voxel is chosen from the
-/// clouds); the other options override it. `method`: 'geometric' (default), 'ransac' or 'dfc'
+/// clouds); the other options override it. `method`: 'sc2' (default), 'geometric', 'ransac' or 'dfc'
 /// (the trained network, through the `onnxruntime` package's library). `model`: an ONNX model
 /// for method 'dfc' (default: the shipped indoor or outdoor model, chosen by the inlier
 /// threshold); giving one implies method 'dfc'.

@@ -95,6 +95,7 @@ impl PyRegistration {
         d.set_item("icp_iterations", r.icp_iterations)?;
         d.set_item("num_hypotheses", r.num_hypotheses)?;
         d.set_item("runner_up_inliers", r.runner_up_inliers)?;
+        d.set_item("overlap_inlier_ratio", r.overlap_inlier_ratio)?;
         d.set_item("solver_target_from_source", transform_list(py, &r.solver_target_from_source)?)?;
         d.set_item("timings", timings_dict(py, &r.timings)?)?;
         Ok(d)
@@ -130,6 +131,7 @@ impl PyRegistration {
             reason: get(d, "reason")?,
             fitness: get(d, "fitness")?,
             rmse_m: get(d, "rmse_m")?,
+            overlap_inlier_ratio: if d.contains("overlap_inlier_ratio")? { get(d, "overlap_inlier_ratio")? } else { f64::NAN },
             num_correspondences: get(d, "num_correspondences")?,
             num_inliers: get(d, "num_inliers")?,
             inlier_ratio: get(d, "inlier_ratio")?,
@@ -242,7 +244,7 @@ impl PyRegistration {
         self.inner.inlier_threshold_m
     }
 
-    /// The solver that ran: 'geometric' or 'ransac'.
+    /// The solver that ran: 'sc2', 'geometric', 'ransac' or 'dfc'.
     #[getter]
     fn method(&self) -> &'static str {
         self.inner.method.name()

@@ -82,7 +82,7 @@ def test_result_fields(indoor):
 
 def test_repr_and_to_dict(indoor):
     text = repr(indoor)
-    assert text.startswith("Registration(verified=True") and "method='geometric'" in text
+    assert text.startswith("Registration(verified=True") and "method='sc2'" in text
     d = indoor.to_dict()
     json.dumps(d)  # plain Python values only
     assert d["target_from_source"] == indoor.target_from_source.tolist()
@@ -155,9 +155,7 @@ def test_equals_the_cli(source, target, flags, kwargs):
     exe = _cli()
     if exe is None or not exe.exists():
         pytest.skip("the dfc CLI is not built: run `cargo build --release -p dfc-cli` or set DFC_CLI")
-    # `dfc register` without --method runs dfc when it can; the wheel's default is geometric.
-    if "method" not in kwargs:
-        flags = [*flags, "--method", "geometric"]
+    # The CLI and the wheel share one default method (sc2).
     out = subprocess.run(
         [str(exe), "--json", "register", str(SOURCE_PLY), str(TARGET_PLY), *flags],
         capture_output=True, text=True, check=False,

@@ -20,7 +20,18 @@ struct Outcome {
     method: String,
     error: PoseError,
     success: bool,
+    verified: bool,
     time_ms: f64,
+}
+
+/// Of the answers called verified, the fraction that are right (precision; NaN with none), and
+/// of the right answers, the fraction called verified (recall; NaN with none).
+fn verified_precision_recall(os: &[&Outcome]) -> (usize, f64, f64) {
+    let verified = os.iter().filter(|o| o.verified).count();
+    let right = os.iter().filter(|o| o.success).count();
+    let both = os.iter().filter(|o| o.verified && o.success).count();
+    let ratio = |a: usize, b: usize| if b == 0 { f64::NAN } else { a as f64 / b as f64 };
+    (verified, ratio(both, verified), ratio(both, right))
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -120,6 +131,7 @@ pub fn run(cli: &Cli, args: &EvalArgs) -> Result<u8> {
                     "time_ms": time_ms, "num_correspondences": r.num_correspondences,
                     "num_inliers": r.num_inliers, "runner_up_inliers": r.runner_up_inliers,
                     "gt_inliers": gt_inliers,
+                    "overlap_inlier_ratio": r.overlap_inlier_ratio,
                     "inlier_ratio": r.inlier_ratio, "fitness": r.fitness, "reason": r.reason,
                     "voxel_size_m": r.voxel_size_m, "inlier_threshold_m": r.inlier_threshold_m,
                     "timings_ms": timings_json(&r, load_ms),
@@ -151,6 +163,7 @@ pub fn run(cli: &Cli, args: &EvalArgs) -> Result<u8> {
                 method: name.clone(),
                 error: e,
                 success,
+                verified: r.verified,
                 time_ms,
             });
             bar.inc(1);
@@ -167,32 +180,37 @@ pub fn run(cli: &Cli, args: &EvalArgs) -> Result<u8> {
     if !cli.json {
         println!();
         println!(
-            "{:<10} {:<10} {:>6} {:>8} {:>13} {:>11} {:>17}",
-            "dataset", "method", "pairs", "recall", "mean RE (deg)", "mean TE (m)", "median time (ms)"
+            "{:<10} {:<10} {:>6} {:>8} {:>13} {:>11} {:>17} {:>9} {:>10} {:>10}",
+            "dataset", "method", "pairs", "recall", "mean RE (deg)", "mean TE (m)", "median time (ms)", "verified", "precision", "v. recall"
         );
     }
     for ((dataset, method), os) in &groups {
         let s = summarize(&os.iter().map(|o| (o.error, o.success)).collect::<Vec<_>>());
         let med = median(os.iter().map(|o| o.time_ms).collect());
+        let (verified, precision, recall) = verified_precision_recall(os);
         if cli.json {
             println!(
                 "{}",
                 json!({"type": "summary", "data": {
                     "dataset": dataset, "method": method, "pairs": s.pairs, "successes": s.successes,
                     "recall": s.recall, "mean_re_deg": s.mean_re_deg, "mean_te_m": s.mean_te_m, "median_time_ms": med,
+                    "verified": verified, "verified_precision": precision, "verified_recall": recall,
                 }})
             );
         } else {
             let opt = |v: Option<f64>, d: usize| v.map_or_else(|| "-".to_string(), |x| format!("{x:.d$}"));
             println!(
-                "{:<10} {:<10} {:>6} {:>7.1}% {:>13} {:>11} {:>17.1}",
+                "{:<10} {:<10} {:>6} {:>7.1}% {:>13} {:>11} {:>17.1} {:>9} {:>10} {:>10}",
                 dataset,
                 method,
                 s.pairs,
                 100.0 * s.recall,
                 opt(s.mean_re_deg, 3),
                 opt(s.mean_te_m, 4),
-                med
+                med,
+                verified,
+                opt(Some(precision).filter(|v| v.is_finite()), 3),
+                opt(Some(recall).filter(|v| v.is_finite()), 3)
             );
         }
     }

@@ -38,11 +38,6 @@ pub fn run(cli: &Cli, args: &RegisterArgs) -> Result<u8> {
     let mut config = super::build_config(cli, &args.pipeline)?;
     if let Some(m) = &args.method {
         config.solver.method = super::parse_method(m)?;
-    } else if cli.config.is_none() && dfc_core::model::dfc_available(&config.model) {
-        // No method asked for, on the command line or in a config file: the learned method when
-        // its model and ONNX Runtime are here (it registers as many real pairs as geometric and
-        // more low-overlap ones, BENCHMARKS.md), else the learning-free solver.
-        config.solver.method = dfc_core::config::Method::Dfc;
     }
     let gt = args.gt.as_deref().map(read_gt).transpose()?;
     let registrar = Registrar::new(config)?;

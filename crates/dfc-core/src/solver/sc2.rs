@@ -23,7 +23,7 @@
 use rayon::prelude::*;
 
 use super::SolverResult;
-use super::compatibility::SoaCorrespondences;
+use super::compatibility::{SoaCorrespondences, avx2_or_baseline};
 use super::consistency::{principal_vector, refine_hypothesis, select_seeds};
 use super::svd::weighted_procrustes;
 use super::verify::{Hypothesis, inlier_mask, runner_up_inliers};
@@ -64,20 +64,21 @@ pub struct BitMatrix {
 impl BitMatrix {
     /// The hard compatibility of `soa` at threshold `sigma_m` (row by row, in parallel; the
     /// result does not depend on the thread count).
+    ///
+    /// `| ||d|| - ||e|| | < sigma` is tested without square roots: with `a2 = ||d||^2`,
+    /// `b2 = ||e||^2` and `s = a2 + b2 - sigma^2`, it holds iff `s < 0` or `s^2 < 4 a2 b2`
+    /// (`(a - b)^2 < sigma^2` iff `a2 + b2 - sigma^2 < 2 a b`, both sides squared when the left is
+    /// non-negative).
     #[must_use]
     pub fn new(soa: &SoaCorrespondences, sigma_m: f64) -> Self {
         let n = soa.len();
         let words = n.div_ceil(64);
-        let inv_sigma2 = (1.0 / (sigma_m * sigma_m)) as f32;
+        let sigma2 = (sigma_m * sigma_m) as f32;
         let mut bits = vec![0u64; n * words];
-        bits.par_chunks_mut(words.max(1)).enumerate().for_each_init(
-            || vec![0.0f32; n],
-            |row, (i, out)| {
-                soa.row(i, inv_sigma2, row);
-                row[i] = 0.0;
-                pack_positive(row, out);
-            },
-        );
+        bits.par_chunks_mut(words.max(1)).enumerate().for_each(|(i, out)| {
+            avx2_or_baseline(|| compatible_row(soa, i, sigma2, out));
+            out[i / 64] &= !(1u64 << (i % 64));
+        });
         Self { n, words, bits }
     }
 
@@ -139,14 +140,31 @@ impl BitMatrix {
     }
 }
 
-/// Sets bit `j` of `out` for every `row[j] > 0`.
-fn pack_positive(row: &[f32], out: &mut [u64]) {
-    for (word, chunk) in out.iter_mut().zip(row.chunks(64)) {
-        let mut w = 0u64;
-        for (b, &v) in chunk.iter().enumerate() {
-            w |= u64::from(v > 0.0) << b;
+/// Sets bit `j` of `out` for every correspondence `j` compatible with `i` (see [`BitMatrix::new`]).
+#[inline(always)]
+fn compatible_row(soa: &SoaCorrespondences, i: usize, sigma2: f32, out: &mut [u64]) {
+    let (px, py, pz) = (soa.sx[i], soa.sy[i], soa.sz[i]);
+    let (qx, qy, qz) = (soa.tx[i], soa.ty[i], soa.tz[i]);
+    let n = soa.len();
+    for (w, word) in out.iter_mut().enumerate() {
+        let start = w * 64;
+        let end = (start + 64).min(n);
+        let (sx, sy, sz) = (&soa.sx[start..end], &soa.sy[start..end], &soa.sz[start..end]);
+        let (tx, ty, tz) = (&soa.tx[start..end], &soa.ty[start..end], &soa.tz[start..end]);
+        let mut flags = [0u8; 64];
+        for j in 0..end - start {
+            let (dx, dy, dz) = (sx[j] - px, sy[j] - py, sz[j] - pz);
+            let (ex, ey, ez) = (tx[j] - qx, ty[j] - qy, tz[j] - qz);
+            let a2 = dx * dx + dy * dy + dz * dz;
+            let b2 = ex * ex + ey * ey + ez * ez;
+            let s = a2 + b2 - sigma2;
+            flags[j] = u8::from(s < 0.0 || s * s < 4.0 * a2 * b2);
         }
-        *word = w;
+        let mut bits = 0u64;
+        for (b, &f) in flags.iter().enumerate() {
+            bits |= u64::from(f) << b;
+        }
+        *word = bits;
     }
 }
 
@@ -155,9 +173,52 @@ fn popcount(a: &[u64]) -> u32 {
     popcnt_dispatch(|| a.iter().map(|w| w.count_ones()).sum())
 }
 
-/// Set bits of `a & b`.
+/// Set bits of `a & b` (AVX-512 `VPOPCNTQ` eight words at a time where the CPU has it and
+/// `DFC_NO_AVX512` is unset; an integer count, identical on every path).
 fn popcount_and(a: &[u64], b: &[u64]) -> u32 {
+    #[cfg(target_arch = "x86_64")]
+    if wide_popcount() {
+        // SAFETY: `wide_popcount` checked AVX-512F and AVX-512 VPOPCNTDQ.
+        #[allow(unsafe_code)]
+        return unsafe { popcount_and_avx512(a, b) };
+    }
     popcnt_dispatch(|| a.iter().zip(b).map(|(x, y)| (x & y).count_ones()).sum())
+}
+
+/// Whether [`popcount_and`] uses the AVX-512 kernel.
+#[cfg(target_arch = "x86_64")]
+fn wide_popcount() -> bool {
+    static WIDE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *WIDE.get_or_init(|| {
+        std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx512vpopcntdq")
+            && std::env::var_os("DFC_NO_AVX512").is_none()
+    })
+}
+
+/// [`popcount_and`] eight words at a time.
+///
+/// # Safety
+/// The CPU must support AVX-512F and AVX-512 VPOPCNTDQ.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vpopcntdq,popcnt")]
+#[allow(unsafe_code)]
+unsafe fn popcount_and_avx512(a: &[u64], b: &[u64]) -> u32 {
+    use std::arch::x86_64::{_mm512_add_epi64, _mm512_and_si512, _mm512_loadu_si512, _mm512_popcnt_epi64, _mm512_reduce_add_epi64, _mm512_setzero_si512};
+    let n = a.len().min(b.len());
+    let mut acc = _mm512_setzero_si512();
+    let mut k = 0;
+    while k + 8 <= n {
+        // SAFETY: k + 8 <= n <= len of both slices; unaligned loads.
+        let (x, y) = unsafe { (_mm512_loadu_si512(a.as_ptr().add(k).cast()), _mm512_loadu_si512(b.as_ptr().add(k).cast())) };
+        acc = _mm512_add_epi64(acc, _mm512_popcnt_epi64(_mm512_and_si512(x, y)));
+        k += 8;
+    }
+    let mut total = _mm512_reduce_add_epi64(acc) as u64;
+    for j in k..n {
+        total += u64::from((a[j] & b[j]).count_ones());
+    }
+    total as u32
 }
 
 /// Runs `f` compiled with the `popcnt` instruction when the CPU has it (the x86-64 baseline does
@@ -359,14 +420,45 @@ mod tests {
         let soa = SoaCorrespondences::new(&c);
         let bits = BitMatrix::new(&soa, 0.1);
         let inv = (1.0f64 / 0.01) as f32;
+        let mut differ = 0;
         for i in 0..c.len() {
             for j in 0..c.len() {
                 let want = i != j && soa.pair(i, j, inv) > 0.0;
-                assert_eq!(bits.get(i, j), want, "({i}, {j})");
+                if bits.get(i, j) != want {
+                    // Only at the boundary, where the two roundings may disagree.
+                    assert!((soa.pair(i, j, inv)).abs() < 1e-4, "({i}, {j})");
+                    differ += 1;
+                }
+                assert_eq!(bits.get(i, j), bits.get(j, i), "symmetric at ({i}, {j})");
             }
             let common_12 = (0..c.len()).filter(|&x| bits.get(i, x) && bits.get(7, x)).count() as u32;
             assert_eq!(bits.common(i, 7), common_12);
             assert_eq!(bits.neighbours(i).count() as u32, bits.degree(i));
+        }
+        assert!(differ <= 4, "{differ} pairs differ from the soft compatibility's support");
+    }
+
+    #[test]
+    fn popcount_kernels_agree() {
+        let mut state = 7u64;
+        let mut next = || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            state
+        };
+        for len in [0usize, 1, 7, 8, 9, 63, 64, 79, 200] {
+            let a: Vec<u64> = (0..len).map(|_| next()).collect();
+            let b: Vec<u64> = (0..len).map(|_| next()).collect();
+            let want: u32 = a.iter().zip(&b).map(|(x, y)| (x & y).count_ones()).sum();
+            assert_eq!(popcount_and(&a, &b), want, "len {len}");
+            #[cfg(target_arch = "x86_64")]
+            if wide_popcount() {
+                // SAFETY: checked by wide_popcount.
+                #[allow(unsafe_code)]
+                let got = unsafe { popcount_and_avx512(&a, &b) };
+                assert_eq!(got, want, "len {len}");
+            } else {
+                eprintln!("skipped the AVX-512 popcount check: this CPU lacks AVX-512 VPOPCNTDQ");
+            }
         }
     }
 
