@@ -2,7 +2,7 @@
 //! with `Open3D` 0.20 by `scripts/make_fpfh_golden.py`). Prints the per-bin differences.
 
 use dfc_core::features::compute_fpfh;
-use dfc_core::matching::PointIndex;
+use dfc_core::geometry::PointIndex;
 
 fn read_rows(name: &str) -> Vec<Vec<f64>> {
     let text = std::fs::read_to_string(dfc_tests::data(name)).unwrap();

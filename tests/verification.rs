@@ -79,14 +79,24 @@ fn a_symmetric_room_is_not_verified() {
             .unwrap();
         // Both the truth and the truth turned by a half turn explain every point.
         assert!(r.fitness > 0.5, "{method:?}: fitness {}", r.fitness);
-        assert!(!r.verified, "{method:?}: a symmetric room came back verified ({} inliers, runner-up {})", r.num_inliers, r.runner_up_inliers);
+        assert!(
+            !r.verified,
+            "{method:?}: a symmetric room came back verified ({} inliers, runner-up {})",
+            r.num_inliers, r.runner_up_inliers
+        );
         assert!(r.reason.as_deref().is_some_and(|w| w.contains("ambiguous")), "{method:?}: {:?}", r.reason);
     }
 }
 
 /// `n` correspondences on a room-sized box: `a` follow `first`, `b` follow `second`, the rest
 /// pair random points.
-fn two_pose_correspondences(n: usize, a: usize, b: usize, first: &Transform, second: &Transform) -> Correspondences {
+fn two_pose_correspondences(
+    n: usize,
+    a: usize,
+    b: usize,
+    first: &Transform,
+    second: &Transform,
+) -> Correspondences {
     let mut state = 12345u64;
     let mut rnd = move || {
         state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
@@ -116,10 +126,18 @@ fn two_equally_supported_poses_are_ambiguous_one_is_not() {
     let twin = truth * half_turn;
     for method in [Method::Geometric, Method::Sc2] {
         let registrar = Registrar::new(config(method)).unwrap();
-        let one = registrar.register_correspondences(two_pose_correspondences(3000, 150, 0, &truth, &twin), 0.1).unwrap();
+        let one = registrar
+            .register_correspondences(two_pose_correspondences(3000, 150, 0, &truth, &twin), 0.1)
+            .unwrap();
         assert!(one.verified, "{method:?}: one clear pose: {:?}", one.reason);
-        let two = registrar.register_correspondences(two_pose_correspondences(3000, 150, 140, &truth, &twin), 0.1).unwrap();
+        let two = registrar
+            .register_correspondences(two_pose_correspondences(3000, 150, 140, &truth, &twin), 0.1)
+            .unwrap();
         assert!(!two.verified, "{method:?}: two poses with 150 and 140 inliers came back verified");
-        assert!(two.reason.as_deref().is_some_and(|w| w.contains("ambiguous")), "{method:?}: {:?}", two.reason);
+        assert!(
+            two.reason.as_deref().is_some_and(|w| w.contains("ambiguous")),
+            "{method:?}: {:?}",
+            two.reason
+        );
     }
 }

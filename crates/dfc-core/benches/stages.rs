@@ -7,8 +7,9 @@ use std::path::PathBuf;
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use dfc_core::config::Method;
 use dfc_core::features::compute_fpfh;
+use dfc_core::geometry::PointIndex;
 use dfc_core::geometry::{NormalOrientation, estimate_normals, voxel_down};
-use dfc_core::matching::{PointIndex, match_features};
+use dfc_core::matching::match_features;
 use dfc_core::refine::{IcpMethod, IcpParams, icp};
 use dfc_core::solver::consistency::{self, ConsistencyParams};
 use dfc_core::solver::ransac::{self, RansacParams};
@@ -71,7 +72,9 @@ fn stages(c: &mut Criterion) {
     };
     g.bench_function("solver_geometric", |b| b.iter(|| consistency::solve(black_box(&corr), &cp).unwrap()));
     let sp = dfc_core::config::SolverConfig::default().sc2_params(tau);
-    g.bench_function("solver_sc2", |b| b.iter(|| dfc_core::solver::sc2::solve(black_box(&corr), &sp).unwrap()));
+    g.bench_function("solver_sc2", |b| {
+        b.iter(|| dfc_core::solver::sc2::solve(black_box(&corr), &sp).unwrap())
+    });
     // The learned path (network + solver) on the same real correspondences.
     let mut dfc_config = Config::preset("indoor").unwrap();
     dfc_config.solver.method = Method::Dfc;

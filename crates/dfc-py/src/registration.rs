@@ -131,7 +131,11 @@ impl PyRegistration {
             reason: get(d, "reason")?,
             fitness: get(d, "fitness")?,
             rmse_m: get(d, "rmse_m")?,
-            overlap_inlier_ratio: if d.contains("overlap_inlier_ratio")? { get(d, "overlap_inlier_ratio")? } else { f64::NAN },
+            overlap_inlier_ratio: if d.contains("overlap_inlier_ratio")? {
+                get(d, "overlap_inlier_ratio")?
+            } else {
+                f64::NAN
+            },
             num_correspondences: get(d, "num_correspondences")?,
             num_inliers: get(d, "num_inliers")?,
             inlier_ratio: get(d, "inlier_ratio")?,

@@ -2,10 +2,11 @@
 //! normals, FPFH, descriptor matching.
 
 use dfc_core::features::{Fpfh, compute_fpfh};
+use dfc_core::geometry::PointIndex;
 use dfc_core::geometry::{
     NormalOrientation, estimate_normals as core_normals, voxel_down as core_voxel_down,
 };
-use dfc_core::matching::{MatchOptions, PointIndex, match_features as core_match};
+use dfc_core::matching::{MatchOptions, match_features as core_match};
 use dfc_core::{Point, PointCloud};
 use numpy::PyArray2;
 use pyo3::exceptions::PyValueError;

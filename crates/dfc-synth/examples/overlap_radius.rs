@@ -1,7 +1,7 @@
 //! Overlap of every pair of a manifest at several radii: `overlap_radius MANIFEST`.
 #![allow(missing_docs, clippy::unwrap_used)]
+use dfc_core::geometry::PointIndex;
 use dfc_core::geometry::voxel_down;
-use dfc_core::matching::PointIndex;
 fn main() {
     let path = std::env::args().nth(1).unwrap();
     for p in dfc_core::io::manifest::read_manifest(std::path::Path::new(&path), None).unwrap() {

@@ -33,10 +33,10 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
+use dfc_core::geometry::PointIndex;
 use dfc_core::geometry::eigen::sym_eigen3;
 use dfc_core::geometry::voxel_down;
 use dfc_core::io::manifest::{PairSpec, format_pairs_tsv};
-use dfc_core::matching::PointIndex;
 use dfc_core::{Error, Point, PointCloud, Result, Transform};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

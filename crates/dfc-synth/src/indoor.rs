@@ -27,8 +27,8 @@
 //! The target is the fragment starting at frame 0; the source starts `s` frames later, with
 //! `s` a multiple of `search_step_frames` chosen so that the overlap falls in the asked range.
 
+use dfc_core::geometry::PointIndex;
 use dfc_core::geometry::voxel_down;
-use dfc_core::matching::PointIndex;
 use dfc_core::{Error, Point, PointCloud, Result, Transform};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

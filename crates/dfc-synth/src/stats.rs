@@ -13,8 +13,9 @@
 //!   whose source point lands within `inlier_m` of its target point under the ground truth.
 
 use dfc_core::features::compute_fpfh;
+use dfc_core::geometry::PointIndex;
 use dfc_core::geometry::{NormalOrientation, estimate_normals, voxel_down};
-use dfc_core::matching::{PointIndex, match_features};
+use dfc_core::matching::match_features;
 use dfc_core::{Point, PointCloud, Result, Transform};
 
 /// The overlap radius, in voxels.

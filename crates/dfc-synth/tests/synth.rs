@@ -2,8 +2,8 @@
 
 use std::path::Path;
 
+use dfc_core::geometry::PointIndex;
 use dfc_core::geometry::{NormalOrientation, Transform, estimate_normals, voxel_down};
-use dfc_core::matching::PointIndex;
 use dfc_core::metrics::pose_error;
 use dfc_core::{Config, PointCloud, Registrar};
 use dfc_synth::stats::overlap_ratio;

@@ -181,7 +181,16 @@ pub fn run(cli: &Cli, args: &EvalArgs) -> Result<u8> {
         println!();
         println!(
             "{:<10} {:<10} {:>6} {:>8} {:>13} {:>11} {:>17} {:>9} {:>10} {:>10}",
-            "dataset", "method", "pairs", "recall", "mean RE (deg)", "mean TE (m)", "median time (ms)", "verified", "precision", "v. recall"
+            "dataset",
+            "method",
+            "pairs",
+            "recall",
+            "mean RE (deg)",
+            "mean TE (m)",
+            "median time (ms)",
+            "verified",
+            "precision",
+            "v. recall"
         );
     }
     for ((dataset, method), os) in &groups {

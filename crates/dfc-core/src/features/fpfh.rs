@@ -15,11 +15,13 @@
 use rayon::prelude::*;
 
 use crate::cloud::Point;
-use crate::matching::PointIndex;
-use crate::matching::knn::FPFH_DIM;
+use crate::geometry::PointIndex;
 
 /// One 33-bin FPFH descriptor.
 pub type Fpfh = [f32; FPFH_DIM];
+
+/// Dimension of an FPFH descriptor (three 11-bin histograms).
+pub const FPFH_DIM: usize = 33;
 
 const BINS: usize = 11;
 
@@ -92,7 +94,7 @@ fn bin(x: f64) -> usize {
 /// # Examples
 /// ```
 /// use dfc_core::features::compute_fpfh;
-/// use dfc_core::matching::PointIndex;
+/// use dfc_core::geometry::PointIndex;
 /// let pts: Vec<[f32; 3]> = (0..200).map(|i| [(i % 10) as f32 * 0.1, (i / 10) as f32 * 0.1, ((i % 7) as f32 * 0.3).sin() * 0.05]).collect();
 /// let normals = vec![[0.0, 0.0, 1.0]; pts.len()];
 /// let index = PointIndex::new(&pts).unwrap();

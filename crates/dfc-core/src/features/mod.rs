@@ -2,4 +2,4 @@
 
 pub mod fpfh;
 
-pub use fpfh::{Fpfh, compute_fpfh};
+pub use fpfh::{FPFH_DIM, Fpfh, compute_fpfh};

@@ -1,10 +1,13 @@
-//! Geometry: rigid transforms, voxel-grid downsampling, normal estimation, small eigen solvers.
+//! Geometry: rigid transforms, voxel-grid downsampling, the 3-D point index, normal estimation,
+//! small eigen solvers.
 
 pub mod eigen;
+pub mod index;
 pub mod normals;
 pub mod transform;
 pub mod voxel;
 
+pub use index::PointIndex;
 pub use normals::{NormalOrientation, estimate_normals};
 pub use transform::Transform;
 pub use voxel::voxel_down;

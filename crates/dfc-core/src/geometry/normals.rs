@@ -16,8 +16,8 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::cloud::Point;
+use crate::geometry::PointIndex;
 use crate::geometry::eigen::sym_eigen3;
-use crate::matching::PointIndex;
 
 /// How the sign of estimated normals is chosen.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]

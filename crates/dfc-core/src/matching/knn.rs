@@ -1,4 +1,5 @@
-//! k-d tree indices over 3-D points and FPFH features, wrapping kiddo.
+//! A k-d tree index over FPFH features, wrapping kiddo (the 3-D point index is
+//! [`crate::geometry::PointIndex`]).
 //!
 //! Queries return neighbours sorted by distance (ties in kiddo's deterministic order), with
 //! squared Euclidean distances.
@@ -7,80 +8,12 @@ use std::num::NonZeroUsize;
 
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 
+#[cfg(test)]
 use crate::cloud::Point;
 use crate::error::{Error, Result};
-
-/// A k-d tree over 3-D points.
-pub struct PointIndex {
-    tree: Option<ImmutableKdTree<f32, 3>>,
-    len: usize,
-}
-
-impl std::fmt::Debug for PointIndex {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("PointIndex").field("len", &self.len).finish_non_exhaustive()
-    }
-}
-
-impl PointIndex {
-    /// Builds the index.
-    ///
-    /// # Errors
-    /// [`Error::InvalidInput`] if kiddo refuses the points (for example too many identical ones).
-    pub fn new(points: &[Point]) -> Result<Self> {
-        if points.is_empty() {
-            return Ok(Self { tree: None, len: 0 });
-        }
-        let tree = ImmutableKdTree::new_from_slice(points)
-            .map_err(|e| Error::InvalidInput(format!("cannot index points: {e:?}")))?;
-        Ok(Self { tree: Some(tree), len: points.len() })
-    }
-
-    /// Number of indexed points.
-    #[must_use]
-    pub fn len(&self) -> usize {
-        self.len
-    }
-
-    /// Whether the index is empty.
-    #[must_use]
-    pub fn is_empty(&self) -> bool {
-        self.len == 0
-    }
-
-    /// The nearest point: `(index, squared distance)`, or `None` if the index is empty.
-    #[must_use]
-    pub fn nearest(&self, q: &Point) -> Option<(u32, f32)> {
-        let tree = self.tree.as_ref()?;
-        let r = tree.query(q).nearest_one::<SquaredEuclidean<f32>>().execute();
-        Some((r.item, r.distance))
-    }
-
-    /// Up to `k` nearest points within `radius_m`, sorted by distance, appended to `out` as
-    /// `(index, squared distance)` after clearing it.
-    pub fn knn_within(&self, q: &Point, k: usize, radius_m: f32, out: &mut Vec<(u32, f32)>) {
-        out.clear();
-        let (Some(tree), Some(k)) = (self.tree.as_ref(), NonZeroUsize::new(k)) else {
-            return;
-        };
-        let r2 = radius_m * radius_m;
-        let res = tree.query(q).nearest_n::<SquaredEuclidean<f32>>(k).within(r2).execute();
-        out.extend(res.into_iter().filter(|r| r.distance <= r2).map(|r| (r.item, r.distance)));
-    }
-
-    /// The `k` nearest points, sorted by distance.
-    pub fn knn(&self, q: &Point, k: usize, out: &mut Vec<(u32, f32)>) {
-        out.clear();
-        let (Some(tree), Some(k)) = (self.tree.as_ref(), NonZeroUsize::new(k)) else {
-            return;
-        };
-        let res = tree.query(q).nearest_n::<SquaredEuclidean<f32>>(k).execute();
-        out.extend(res.into_iter().map(|r| (r.item, r.distance)));
-    }
-}
-
-/// Dimension of an FPFH descriptor.
-pub const FPFH_DIM: usize = 33;
+use crate::features::FPFH_DIM;
+#[cfg(test)]
+use crate::geometry::PointIndex;
 
 /// A k-d tree over 33-bin FPFH descriptors, built in the descriptors' principal axes.
 ///

@@ -12,8 +12,8 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::cloud::Point;
+use crate::geometry::PointIndex;
 use crate::geometry::Transform;
-use crate::matching::PointIndex;
 use crate::solver::svd::weighted_procrustes;
 
 /// The ICP error metric.

@@ -204,13 +204,18 @@ fn wide_popcount() -> bool {
 #[target_feature(enable = "avx512f,avx512vpopcntdq,popcnt")]
 #[allow(unsafe_code)]
 unsafe fn popcount_and_avx512(a: &[u64], b: &[u64]) -> u32 {
-    use std::arch::x86_64::{_mm512_add_epi64, _mm512_and_si512, _mm512_loadu_si512, _mm512_popcnt_epi64, _mm512_reduce_add_epi64, _mm512_setzero_si512};
+    use std::arch::x86_64::{
+        _mm512_add_epi64, _mm512_and_si512, _mm512_loadu_si512, _mm512_popcnt_epi64, _mm512_reduce_add_epi64,
+        _mm512_setzero_si512,
+    };
     let n = a.len().min(b.len());
     let mut acc = _mm512_setzero_si512();
     let mut k = 0;
     while k + 8 <= n {
         // SAFETY: k + 8 <= n <= len of both slices; unaligned loads.
-        let (x, y) = unsafe { (_mm512_loadu_si512(a.as_ptr().add(k).cast()), _mm512_loadu_si512(b.as_ptr().add(k).cast())) };
+        let (x, y) = unsafe {
+            (_mm512_loadu_si512(a.as_ptr().add(k).cast()), _mm512_loadu_si512(b.as_ptr().add(k).cast()))
+        };
         acc = _mm512_add_epi64(acc, _mm512_popcnt_epi64(_mm512_and_si512(x, y)));
         k += 8;
     }
@@ -390,7 +395,7 @@ mod tests {
     ) -> Correspondences {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut c = Correspondences::default();
-        let mut pt = |rng: &mut ChaCha8Rng| -> Point {
+        let pt = |rng: &mut ChaCha8Rng| -> Point {
             [rng.random::<f32>() * 4.0, rng.random::<f32>() * 4.0, rng.random::<f32>() * 3.0]
         };
         for i in 0..n {
