@@ -29,7 +29,8 @@ fn golden_forward(golden: &str, model: &str, label: &str) -> (Golden, Vec<[f32; 
     let rows = golden_rows(&g["corr"].1);
     let lib = find_onnxruntime(None).expect("run scripts/fetch_onnxruntime.sh first");
     let model = OnnxModel::load(&dfc_tests::models(model), &lib, 1).unwrap();
-    let out = model.run(&rows, tau as f32).unwrap();
+    let out =
+        model.run(&rows, tau as f32, dfc_tests::degree_for(&model, &rows, tau as f32).as_deref()).unwrap();
     let dc = max_diff(&out.confidence, &g["confidence"].1);
     let df = max_diff(&out.features, &g["features"].1);
     println!("{label}: confidence {dc:.2e}, features {df:.2e}");
@@ -127,7 +128,8 @@ fn rust_graph_matches_and_feeds_the_knn_input_model() {
     let lib = find_onnxruntime(None).expect("run scripts/fetch_onnxruntime.sh first");
     let model = OnnxModel::load(&dfc_tests::models("golden/parity_model_knn_input.onnx"), &lib, 1).unwrap();
     assert_eq!(model.graph_k(), Some(16));
-    let out = model.run(&rows, tau as f32).unwrap();
+    let out =
+        model.run(&rows, tau as f32, dfc_tests::degree_for(&model, &rows, tau as f32).as_deref()).unwrap();
     let worst = out
         .confidence
         .iter()

@@ -62,3 +62,18 @@ pub fn read_npz(path: &std::path::Path) -> std::collections::HashMap<String, (Ve
 pub fn models(rel: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models").join(rel)
 }
+
+/// The spatial-compatibility degree input of a model that takes one (see
+/// `dfc_core::model::OnnxModel::run`): as the pipeline computes it, with sigma = tau.
+#[must_use]
+pub fn degree_for(model: &dfc_core::model::OnnxModel, rows: &[[f32; 6]], tau_m: f32) -> Option<Vec<f32>> {
+    model.takes_degree().then(|| {
+        let c = dfc_core::Correspondences {
+            source: rows.iter().map(|r| [r[0], r[1], r[2]]).collect(),
+            target: rows.iter().map(|r| [r[3], r[4], r[5]]).collect(),
+            source_index: Vec::new(),
+            target_index: Vec::new(),
+        };
+        dfc_core::solver::compatibility::SoaCorrespondences::new(&c).degrees(1.0 / (tau_m * tau_m))
+    })
+}

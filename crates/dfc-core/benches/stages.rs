@@ -163,6 +163,19 @@ fn stages(c: &mut Criterion) {
     let _ = PointCloud::default();
 }
 
+/// The degree input of `model` (sigma = tau = 0.1 m), as the pipeline computes it.
+fn degree(model: &dfc_core::model::OnnxModel, rows: &[[f32; 6]]) -> Option<Vec<f32>> {
+    model.takes_degree().then(|| {
+        let c = dfc_core::Correspondences {
+            source: rows.iter().map(|r| [r[0], r[1], r[2]]).collect(),
+            target: rows.iter().map(|r| [r[3], r[4], r[5]]).collect(),
+            source_index: Vec::new(),
+            target_index: Vec::new(),
+        };
+        dfc_core::solver::compatibility::SoaCorrespondences::new(&c).degrees(1.0 / (0.1f32 * 0.1))
+    })
+}
+
 /// Correspondences with a known motion: a fraction `inlier_ratio` with 1 cm noise, the rest
 /// uniform in a 6 m cube (a 3DMatch-like scale).
 fn synthetic(n: usize, inlier_ratio: f64, seed: u64) -> dfc_core::Correspondences {
@@ -245,16 +258,20 @@ fn network(c: &mut Criterion) {
     g.throughput(Throughput::Elements(5000));
     let k = model.graph_k().unwrap_or(16);
     g.bench_function("knn_graph_6d_n5000", |b| b.iter(|| knn_graph(black_box(&rows), k).unwrap()));
-    g.bench_function("forward_n5000", |b| b.iter(|| model.run(black_box(&rows), 0.1).unwrap()));
+    g.bench_function("forward_n5000", |b| {
+        b.iter(|| model.run(black_box(&rows), 0.1, degree(&model, &rows).as_deref()).unwrap())
+    });
     for n in [1000usize, 10_000] {
         let c = synthetic(n, 0.05, 3);
         let r: Vec<[f32; 6]> =
             c.source.iter().zip(&c.target).map(|(a, b)| [a[0], a[1], a[2], b[0], b[1], b[2]]).collect();
         g.throughput(Throughput::Elements(n as u64));
-        g.bench_function(format!("forward_n{n}"), |b| b.iter(|| model.run(black_box(&r), 0.1).unwrap()));
+        g.bench_function(format!("forward_n{n}"), |b| {
+            b.iter(|| model.run(black_box(&r), 0.1, degree(&model, &r).as_deref()).unwrap())
+        });
     }
     g.throughput(Throughput::Elements(5000));
-    let out = model.run(&rows, 0.1).unwrap();
+    let out = model.run(&rows, 0.1, degree(&model, &rows).as_deref()).unwrap();
     let p = DfmParams {
         num_seeds: 200,
         k: 40,
@@ -278,7 +295,7 @@ fn network(c: &mut Criterion) {
         b.iter_custom(|iters| {
             let mut total = std::time::Duration::ZERO;
             for _ in 0..iters {
-                let o = model.run(&rows, 0.1).unwrap();
+                let o = model.run(&rows, 0.1, degree(&model, &rows).as_deref()).unwrap();
                 let t = std::time::Instant::now();
                 black_box(dfm::solve(black_box(&corr), &o.features, 256, &o.confidence, &p));
                 total += t.elapsed();

@@ -18,6 +18,7 @@ use crate::model::Network;
 use crate::model::onnx::MIN_CORRESPONDENCES;
 use crate::refine::icp;
 use crate::solver::SolverResult;
+use crate::solver::compatibility::SoaCorrespondences;
 use crate::solver::consistency;
 use crate::solver::dfm::{self, DfmParams};
 use crate::solver::ransac::{self, RansacParams};
@@ -462,10 +463,12 @@ impl Registrar {
                         .zip(&corr.target)
                         .map(|(a, b)| [a[0], a[1], a[2], b[0], b[1], b[2]])
                         .collect();
-                    let out = model.run(&rows, tau_m as f32)?;
+                    // One structure of arrays for the network's degree input and the spatial half.
+                    let soa = SoaCorrespondences::new(corr);
+                    let degree = model.takes_degree().then(|| soa.degrees((1.0 / (tau_m * tau_m)) as f32));
+                    let out = model.run(&rows, tau_m as f32, degree.as_deref())?;
                     network_ms = ms(t);
                     let spatial = || {
-                        let soa = crate::solver::compatibility::SoaCorrespondences::new(corr);
                         let params = s.consistency_params(tau_m, self.config.model.seed_nms_radius_tau);
                         consistency::solve_with_scores(corr, &soa, &out.confidence, &params)
                     };

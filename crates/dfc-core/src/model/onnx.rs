@@ -11,9 +11,7 @@ use std::sync::{Mutex, OnceLock};
 use ort::session::Session;
 use ort::value::TensorRef;
 
-use crate::cloud::Correspondences;
 use crate::error::{Error, Result};
-use crate::solver::compatibility::SoaCorrespondences;
 
 /// Feature width of the network.
 pub const FEATURE_DIM: usize = 256;
@@ -114,11 +112,27 @@ impl OnnxModel {
         self.graph_k
     }
 
-    /// Runs the network on N correspondences.
+    /// Whether the model takes the spatial-compatibility degree as an input (see [`Self::run`]).
+    #[must_use]
+    pub fn takes_degree(&self) -> bool {
+        self.takes_degree
+    }
+
+    /// Runs the network on N correspondences (rows `x y z x' y' z'`) at inlier threshold `tau_m`.
+    /// `degree`: for a model that [takes it](Self::takes_degree), the spatial-compatibility degree
+    /// of every correspondence with sigma = tau (`compatibility_degree` in
+    /// models/train/dfc_train/network.py; the pipeline computes it with the solver's kernel).
     ///
     /// # Errors
-    /// [`Error::Format`] naming the model if a run fails or its outputs have unexpected shapes.
-    pub fn run(&self, correspondences: &[[f32; 6]], tau_m: f32) -> Result<ModelOutput> {
+    /// [`Error::Format`] naming the model if a run fails or its outputs have unexpected shapes;
+    /// [`Error::InvalidInput`] for fewer than [`MIN_CORRESPONDENCES`] rows, or a degree missing or
+    /// of the wrong length.
+    pub fn run(
+        &self,
+        correspondences: &[[f32; 6]],
+        tau_m: f32,
+        degree: Option<&[f32]>,
+    ) -> Result<ModelOutput> {
         let n = correspondences.len();
         if n < MIN_CORRESPONDENCES {
             return Err(Error::InvalidInput(format!(
@@ -136,16 +150,17 @@ impl OnnxModel {
             })?),
             None => None,
         };
-        // The degree with sigma = tau, as `compatibility_degree` in models/train/dfc_train/network.py.
-        let degree = self.takes_degree.then(|| {
-            let c = Correspondences {
-                source: correspondences.iter().map(|r| [r[0], r[1], r[2]]).collect(),
-                target: correspondences.iter().map(|r| [r[3], r[4], r[5]]).collect(),
-                source_index: Vec::new(),
-                target_index: Vec::new(),
-            };
-            SoaCorrespondences::new(&c).degrees(1.0 / (tau_m * tau_m))
-        });
+        let degree = match (self.takes_degree, degree) {
+            (false, _) => None,
+            (true, Some(d)) if d.len() == n => Some(d),
+            (true, d) => {
+                return Err(Error::InvalidInput(format!(
+                    "the model {} needs the compatibility degree of each of the {n} correspondences, got {}",
+                    self.path.display(),
+                    d.map_or_else(|| "none".to_string(), |d| d.len().to_string())
+                )));
+            }
+        };
         let mut inputs = ort::inputs!["correspondences" => input, "tau_m" => tau];
         let knn;
         if let (Some(g), Some(k)) = (&graph, self.graph_k) {
@@ -154,9 +169,8 @@ impl OnnxModel {
             inputs.push(("knn_index".into(), knn.into()));
         }
         let deg;
-        if let Some(d) = &degree {
-            deg =
-                TensorRef::from_array_view(([1usize, n], &d[..])).map_err(|e| model_error(&self.path, e))?;
+        if let Some(d) = degree {
+            deg = TensorRef::from_array_view(([1usize, n], d)).map_err(|e| model_error(&self.path, e))?;
             inputs.push(("degree".into(), deg.into()));
         }
         let mut session =
