@@ -12,11 +12,9 @@
 //!   nearest neighbour in feature space, no mutual filter, at most 5000, seed 0); the fraction
 //!   whose source point lands within `inlier_m` of its target point under the ground truth.
 
-use dfc_core::features::compute_fpfh;
 use dfc_core::geometry::PointIndex;
-use dfc_core::geometry::{NormalOrientation, estimate_normals, voxel_down};
-use dfc_core::matching::match_features;
-use dfc_core::{Point, PointCloud, Result, Transform};
+use dfc_core::geometry::voxel_down;
+use dfc_core::{Config, Point, PointCloud, Registrar, Result, Transform};
 
 /// The overlap radius, in voxels.
 pub const OVERLAP_RADIUS_VOXELS: f64 = 1.0;
@@ -103,26 +101,20 @@ pub fn pair_stats(
     voxel_m: f64,
     inlier_m: f64,
 ) -> Result<PairStats> {
-    let s = voxel_down(source, voxel_m)?;
-    let t = voxel_down(target, voxel_m)?;
+    // The pipeline's own front half with the default settings at this voxel, so the statistics
+    // describe what `dfc register` sees.
+    let mut config = Config::default();
+    config.preprocess.voxel_size_m = Some(voxel_m);
+    config.verify.inlier_threshold_m = Some(inlier_m);
+    let prepared = Registrar::new(config)?.correspondences(source, target)?;
+    let (s, t, ti, c) =
+        (&prepared.source, &prepared.target, &prepared.target_index, &prepared.correspondences);
     let si = PointIndex::new(&s.points)?;
-    let ti = PointIndex::new(&t.points)?;
     let mut dens = density(&s.points, &si, voxel_m);
-    dens.extend(density(&t.points, &ti, voxel_m));
+    dens.extend(density(&t.points, ti, voxel_m));
     dens.sort_by(f64::total_cmp);
     let density_per_m2 = dens.get(dens.len() / 2).copied().unwrap_or(0.0);
-    let overlap = overlap_of_downsampled(&s.points, &ti, target_from_source, OVERLAP_RADIUS_VOXELS * voxel_m);
-    let sn = estimate_normals(&s.points, &si, 2.0 * voxel_m, 30, NormalOrientation::TowardsCentroid);
-    let tn = estimate_normals(&t.points, &ti, 2.0 * voxel_m, 30, NormalOrientation::TowardsCentroid);
-    let sf = compute_fpfh(&s.points, &sn, &si, 5.0 * voxel_m, 100);
-    let tf = compute_fpfh(&t.points, &tn, &ti, 5.0 * voxel_m, 100);
-    let c = match_features(
-        &s.points,
-        &sf,
-        &t.points,
-        &tf,
-        &dfc_core::config::MatchingConfig::default().options(0),
-    )?;
+    let overlap = overlap_of_downsampled(&s.points, ti, target_from_source, OVERLAP_RADIUS_VOXELS * voxel_m);
     let m = target_from_source.to_f32();
     let thr2 = (inlier_m * inlier_m) as f32;
     let inliers = c
