@@ -465,7 +465,11 @@ impl Registrar {
                         .collect();
                     // One structure of arrays for the network's degree input and the spatial half.
                     let soa = SoaCorrespondences::new(corr);
-                    let degree = model.takes_degree().then(|| soa.degrees((1.0 / (tau_m * tau_m)) as f32));
+                    let degree = model.takes_degree().then(|| {
+                        // sigma = tau in f32, as the network's training computed it.
+                        let tau = tau_m as f32;
+                        soa.degrees(1.0 / (tau * tau))
+                    });
                     let out = model.run(&rows, tau_m as f32, degree.as_deref())?;
                     network_ms = ms(t);
                     let spatial = || {

@@ -13,7 +13,7 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use serde_json::json;
 
 use crate::cli::{Cli, EvalArgs};
-use crate::output::timings_json;
+use crate::output::{matrix_json, timings_json};
 
 struct Outcome {
     dataset: String,
@@ -127,6 +127,7 @@ pub fn run(cli: &Cli, args: &EvalArgs) -> Result<u8> {
             if cli.json {
                 let line = json!({"type": "pair", "data": {
                     "name": p.name, "dataset": p.dataset, "method": name, "success": success,
+                    "target_from_source": matrix_json(&r.target_from_source),
                     "verified": r.verified, "re_deg": e.rotation_deg, "te_m": e.translation_m,
                     "time_ms": time_ms, "num_correspondences": r.num_correspondences,
                     "num_inliers": r.num_inliers, "runner_up_inliers": r.runner_up_inliers,
