@@ -67,13 +67,5 @@ pub fn models(rel: &str) -> PathBuf {
 /// `dfc_core::model::OnnxModel::run`): as the pipeline computes it, with sigma = tau.
 #[must_use]
 pub fn degree_for(model: &dfc_core::model::OnnxModel, rows: &[[f32; 6]], tau_m: f32) -> Option<Vec<f32>> {
-    model.takes_degree().then(|| {
-        let c = dfc_core::Correspondences {
-            source: rows.iter().map(|r| [r[0], r[1], r[2]]).collect(),
-            target: rows.iter().map(|r| [r[3], r[4], r[5]]).collect(),
-            source_index: Vec::new(),
-            target_index: Vec::new(),
-        };
-        dfc_core::solver::compatibility::SoaCorrespondences::new(&c).degrees(1.0 / (tau_m * tau_m))
-    })
+    model.takes_degree().then(|| dfc_core::solver::compatibility::degrees_of_rows(rows, tau_m))
 }

@@ -165,15 +165,7 @@ fn stages(c: &mut Criterion) {
 
 /// The degree input of `model` (sigma = tau = 0.1 m), as the pipeline computes it.
 fn degree(model: &dfc_core::model::OnnxModel, rows: &[[f32; 6]]) -> Option<Vec<f32>> {
-    model.takes_degree().then(|| {
-        let c = dfc_core::Correspondences {
-            source: rows.iter().map(|r| [r[0], r[1], r[2]]).collect(),
-            target: rows.iter().map(|r| [r[3], r[4], r[5]]).collect(),
-            source_index: Vec::new(),
-            target_index: Vec::new(),
-        };
-        dfc_core::solver::compatibility::SoaCorrespondences::new(&c).degrees(1.0 / (0.1f32 * 0.1))
-    })
+    model.takes_degree().then(|| dfc_core::solver::compatibility::degrees_of_rows(rows, 0.1))
 }
 
 /// Correspondences with a known motion: a fraction `inlier_ratio` with 1 cm noise, the rest

@@ -40,6 +40,22 @@ macro_rules! simd_dispatch {
     };
 }
 
+/// The compatibility degree of every row `x y z x' y' z'` with sigma = `tau_m` (in f32, as the
+/// network's training computes it): the `degree` input of models that take one
+/// (`model::OnnxModel::run`), for callers holding rows rather than [`Correspondences`].
+#[must_use]
+pub fn degrees_of_rows(rows: &[[f32; 6]], tau_m: f32) -> Vec<f32> {
+    let soa = SoaCorrespondences {
+        sx: rows.iter().map(|r| r[0]).collect(),
+        sy: rows.iter().map(|r| r[1]).collect(),
+        sz: rows.iter().map(|r| r[2]).collect(),
+        tx: rows.iter().map(|r| r[3]).collect(),
+        ty: rows.iter().map(|r| r[4]).collect(),
+        tz: rows.iter().map(|r| r[5]).collect(),
+    };
+    soa.degrees(1.0 / (tau_m * tau_m))
+}
+
 /// Correspondences as six coordinate arrays, for vectorised pair loops.
 #[derive(Debug, Clone)]
 pub struct SoaCorrespondences {
