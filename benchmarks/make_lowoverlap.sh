@@ -13,7 +13,7 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 MANIFEST="$(realpath -m "${1:-$ROOT/../shared/data/real/pairs.tsv}")"
 OUT="$(realpath -m "${2:-$ROOT/bench-out/lowoverlap}")"
-METHODS="${METHODS:-geometric,dfc}"
+METHODS="${METHODS:-sc2,dfc,geometric}"
 cd "$ROOT"
 cargo build --release --locked -p dfc-cli
 DFC=target/release/dfc
