@@ -159,6 +159,31 @@ fn bad_options_exit_2() {
     let o = dfc(&["register", &good, &good, "--config", &cfg]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("num_seedz") && stderr(&o).contains("bad.toml"), "{}", stderr(&o));
+    // Settings that used to abort (allocation) or hang: refused at once, naming the field.
+    for (name, text, field) in [
+        ("seeds.toml", &b"[solver]\nnum_seeds = 1000000000000\n"[..], "solver.num_seeds"),
+        (
+            "neighbours.toml",
+            &b"[features]\nfpfh_max_neighbors = 1000000000000\n"[..],
+            "features.fpfh_max_neighbors",
+        ),
+        (
+            "icp.toml",
+            &b"[refine]\nmax_iterations = 100000000\ntolerance_m = -1.0\n"[..],
+            "refine.max_iterations",
+        ),
+        ("threads.toml", &b"[model]\nthreads = 1000000\n"[..], "model.threads"),
+    ] {
+        let cfg = write(dir.path(), name, text);
+        let t = std::time::Instant::now();
+        let o = dfc(&["register", &good, &good, "--config", &cfg]);
+        assert_eq!(o.status.code(), Some(2), "{name}: {}", stderr(&o));
+        assert!(stderr(&o).contains(field), "{name}: {}", stderr(&o));
+        assert!(t.elapsed().as_secs() < 10, "{name} took {:?}", t.elapsed());
+    }
+    let o = dfc(&["--threads", "5000", "config"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("--threads"), "{}", stderr(&o));
 }
 
 #[test]

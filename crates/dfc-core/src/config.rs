@@ -489,9 +489,45 @@ impl Config {
         if self.preprocess.min_points < 3 {
             return Err(Error::Config("`preprocess.min_points` must be at least 3".into()));
         }
+        // Upper bounds: every count below sizes an allocation or a loop, so an unchecked user
+        // number could abort the process or run for hours.
+        for (name, v, max) in [
+            ("preprocess.auto_voxel_target_points", self.preprocess.auto_voxel_target_points, 100_000_000),
+            ("preprocess.min_points", self.preprocess.min_points, 100_000_000),
+            ("features.normal_max_neighbors", self.features.normal_max_neighbors, MAX_NEIGHBORS),
+            ("features.fpfh_max_neighbors", self.features.fpfh_max_neighbors, MAX_NEIGHBORS),
+            ("matching.max_correspondences", self.matching.max_correspondences, 10_000_000),
+            ("solver.num_seeds", self.solver.num_seeds, 100_000),
+            ("solver.k", self.solver.k, 10_000),
+            ("solver.power_iterations", self.solver.power_iterations, 10_000),
+            ("solver.refine_iterations", self.solver.refine_iterations, 10_000),
+            ("solver.degree_stride", self.solver.degree_stride, 1_000_000),
+            ("solver.sc2_candidates", self.solver.sc2_candidates, 10_000_000),
+            ("solver.ransac_max_iterations", self.solver.ransac_max_iterations, 1_000_000_000),
+            ("refine.max_iterations", self.refine.max_iterations, 10_000),
+            ("model.threads", self.model.threads, MAX_THREADS),
+        ] {
+            if v > max {
+                return Err(Error::Config(format!("`{name}` must be at most {max}, got {v}")));
+            }
+        }
+        for (name, v) in [
+            ("refine.tolerance_rad", self.refine.tolerance_rad),
+            ("refine.tolerance_m", self.refine.tolerance_m),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(Error::Config(format!("`{name}` must be a finite number >= 0, got {v}")));
+            }
+        }
         Ok(())
     }
 }
+
+/// The most neighbours a normal or an FPFH descriptor may gather (`features.*_max_neighbors`).
+pub const MAX_NEIGHBORS: usize = 10_000;
+
+/// The most threads a setting may ask for (`model.threads`, the CLI's `--threads`).
+pub const MAX_THREADS: usize = 1024;
 
 #[cfg(test)]
 mod tests {
@@ -517,5 +553,23 @@ mod tests {
             Config::from_toml("[solver]\nnum_seedz = 3\n").unwrap_err().to_string().contains("num_seedz")
         );
         assert!(Config::from_toml("[preprocess]\nvoxel_size_m = -1.0\n").is_err());
+    }
+
+    #[test]
+    fn settings_out_of_range_are_refused_by_name() {
+        for (toml, field) in [
+            ("[solver]\nnum_seeds = 1000000000000\n", "solver.num_seeds"),
+            ("[solver]\nnum_seeds = 6148914691236517206\n", "solver.num_seeds"),
+            ("[features]\nnormal_max_neighbors = 1000000000000\n", "features.normal_max_neighbors"),
+            ("[features]\nfpfh_max_neighbors = 1000000000000\n", "features.fpfh_max_neighbors"),
+            ("[refine]\nmax_iterations = 100000000\n", "refine.max_iterations"),
+            ("[refine]\ntolerance_m = -1.0\n", "refine.tolerance_m"),
+            ("[refine]\ntolerance_rad = nan\n", "refine.tolerance_rad"),
+            ("[model]\nthreads = 1000000\n", "model.threads"),
+            ("[verify]\nmax_runner_up_ratio = 1.5\n", "verify.max_runner_up_ratio"),
+        ] {
+            let e = Config::from_toml(toml).unwrap_err().to_string();
+            assert!(e.contains(field), "{toml}: {e}");
+        }
     }
 }

@@ -15,6 +15,9 @@ use crate::cli::{Cli, Command, PipelineArgs};
 /// Runs the parsed command; returns the exit code.
 pub fn run(cli: &Cli) -> Result<u8> {
     if let Some(n) = cli.threads {
+        if n > dfc_core::config::MAX_THREADS {
+            anyhow::bail!("--threads must be at most {}, got {n}", dfc_core::config::MAX_THREADS);
+        }
         rayon::ThreadPoolBuilder::new()
             .num_threads(n)
             .build_global()
