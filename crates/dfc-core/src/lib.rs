@@ -10,8 +10,10 @@
 //! 3. [`geometry::estimate_normals`]: PCA normals, oriented by a rigid-invariant rule.
 //! 4. [`features::compute_fpfh`]: 33-bin FPFH descriptors (`Open3D`'s definition).
 //! 5. [`matching::match_features`]: nearest neighbours in descriptor space -> correspondences.
-//! 6. [`solver`]: a robust estimator on the correspondences: the learning-free consistency solver
-//!    (seeds, local consistency matrices, principal vectors, weighted SVD, verification) or RANSAC.
+//! 6. [`solver`]: a robust estimator on the correspondences: the second-order consistency solver
+//!    (the default: seeds, local sets ranked by shared compatible correspondences, principal
+//!    vectors, weighted SVD), its first-order form, the learned DFC path, or RANSAC; then
+//!    [`solver::verify::verify`], which decides `verified`.
 //! 7. [`refine::icp`]: point-to-plane (or point-to-point) ICP from the solver's pose.
 //! 8. [`metrics`]: rotation / translation errors and registration recall against ground truth.
 //!
