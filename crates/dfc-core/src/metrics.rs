@@ -55,6 +55,13 @@ pub struct RecallSummary {
     pub mean_te_m: Option<f64>,
 }
 
+/// Correspondences the ground truth `truth` supports: residual `||T x_i - y_i||` below
+/// `tau_m` (what the front end gave the solver to find).
+#[must_use]
+pub fn supported_correspondences(c: &crate::cloud::Correspondences, truth: &Transform, tau_m: f64) -> usize {
+    crate::solver::verify::count_inliers(c, truth, tau_m).0
+}
+
 /// Summarises `(error, success)` outcomes.
 #[must_use]
 pub fn summarize(outcomes: &[(PoseError, bool)]) -> RecallSummary {

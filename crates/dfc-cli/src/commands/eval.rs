@@ -6,8 +6,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use dfc_core::io::manifest::{PairSpec, read_manifest};
-use dfc_core::metrics::{PoseError, pose_error, summarize};
-use dfc_core::solver::verify::count_inliers;
+use dfc_core::metrics::{PoseError, pose_error, summarize, supported_correspondences};
 use dfc_core::{PointCloud, Registrar};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use serde_json::json;
@@ -121,8 +120,8 @@ pub fn run(cli: &Cli, args: &EvalArgs) -> Result<u8> {
             let e = pose_error(&r.target_from_source, &p.target_from_source);
             let success = e.success(p.re_max_deg, p.te_max_m);
             // How many of the correspondences the ground truth supports: the front end's quality.
-            let (gt_inliers, _) =
-                count_inliers(&r.correspondences, &p.target_from_source, r.inlier_threshold_m);
+            let gt_inliers =
+                supported_correspondences(&r.correspondences, &p.target_from_source, r.inlier_threshold_m);
             let time_ms = r.timings.total_ms;
             if cli.json {
                 let line = json!({"type": "pair", "data": {
