@@ -1,4 +1,5 @@
-//! No tracked text file names a path of the development machine (`/work/...`, `/root/...`):
+//! No tracked text file names an absolute path of the development machine (the top-level folders
+//! in [`patterns`]):
 //! scripts, docs and examples must use relative paths or placeholders (`OUT_DIR`,
 //! `.venv-train/bin/python`, `../shared/data/real`). Binary files (models, checkpoints, clouds,
 //! archives) are skipped, and so is this file, which names the patterns.

@@ -91,17 +91,7 @@ impl CropOptions {
     /// # Errors
     /// [`Error::Config`] for an empty overlap range or a parameter out of its domain.
     pub fn validate(&self) -> Result<()> {
-        let (lo, hi) = self.overlap;
-        if !(lo.is_finite()
-            && hi.is_finite()
-            && (0.0..=1.0).contains(&lo)
-            && (0.0..=1.0).contains(&hi)
-            && lo < hi)
-        {
-            return Err(Error::Config(format!(
-                "the overlap range must satisfy 0 <= lo < hi <= 1, got {lo}-{hi}"
-            )));
-        }
+        crate::validate_overlap(self.overlap)?;
         if self.crops_per_pair == 0 {
             return Err(Error::Config("--crops-per-pair must be at least 1".into()));
         }

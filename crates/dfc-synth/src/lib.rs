@@ -150,20 +150,22 @@ impl SynthOptions {
     /// # Errors
     /// [`Error::Config`] for an empty or out-of-[0, 1] overlap range or a bad parameter.
     pub fn validate(&self) -> Result<()> {
-        let (lo, hi) = self.overlap_range();
-        if !(lo.is_finite()
-            && hi.is_finite()
-            && (0.0..=1.0).contains(&lo)
-            && (0.0..=1.0).contains(&hi)
-            && lo < hi)
-        {
-            return Err(Error::Config(format!(
-                "the overlap range must satisfy 0 <= lo < hi <= 1, got {lo}-{hi}"
-            )));
-        }
+        validate_overlap(self.overlap_range())?;
         self.indoor.validate()?;
         self.outdoor.validate()?;
         self.object.validate()
+    }
+}
+
+/// Checks an overlap range `(lo, hi)`: `0 <= lo < hi <= 1`.
+///
+/// # Errors
+/// [`Error::Config`] otherwise.
+pub fn validate_overlap((lo, hi): (f64, f64)) -> Result<()> {
+    if lo.is_finite() && hi.is_finite() && (0.0..=1.0).contains(&lo) && (0.0..=1.0).contains(&hi) && lo < hi {
+        Ok(())
+    } else {
+        Err(Error::Config(format!("the overlap range must satisfy 0 <= lo < hi <= 1, got {lo}-{hi}")))
     }
 }
 

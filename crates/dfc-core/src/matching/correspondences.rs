@@ -190,35 +190,10 @@ mod tests {
         let c = match_features(&pts, &feats, &pts, &feats, &opts).unwrap();
         assert_eq!(c.len(), 100);
         assert!(c.source_index.iter().zip(&c.target_index).all(|(a, b)| a == b));
-        let capped = match_features(
-            &pts,
-            &feats,
-            &pts,
-            &feats,
-            &MatchOptions {
-                mutual: false,
-                max_correspondences: 10,
-                seed: 3,
-                both_directions: false,
-                selection: Selection::Random,
-            },
-        )
-        .unwrap();
+        let capped_opts = MatchOptions { mutual: false, max_correspondences: 10, seed: 3, ..opts };
+        let capped = match_features(&pts, &feats, &pts, &feats, &capped_opts).unwrap();
         assert_eq!(capped.len(), 10);
-        let again = match_features(
-            &pts,
-            &feats,
-            &pts,
-            &feats,
-            &MatchOptions {
-                mutual: false,
-                max_correspondences: 10,
-                seed: 3,
-                both_directions: false,
-                selection: Selection::Random,
-            },
-        )
-        .unwrap();
+        let again = match_features(&pts, &feats, &pts, &feats, &capped_opts).unwrap();
         assert_eq!(capped, again);
     }
 }

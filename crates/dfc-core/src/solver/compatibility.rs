@@ -15,17 +15,18 @@ use crate::cloud::Correspondences;
 ///
 /// The kernels are `#[inline(always)]`, so each copy is vectorised for its instruction set. FMA
 /// is deliberately not enabled: without it both copies perform the same IEEE operations in the
-/// same order, so results are bit-identical on every x86-64 CPU.
+/// same order, so results are bit-identical on every x86-64 CPU. `popcnt` is enabled with AVX2
+/// (every AVX2 CPU has it) for the bit-row counts of [`super::sc2`]: integers, identical either way.
 #[inline(always)]
 pub(crate) fn avx2_or_baseline<T>(f: impl FnOnce() -> T) -> T {
     #[cfg(target_arch = "x86_64")]
     {
-        #[target_feature(enable = "avx2")]
+        #[target_feature(enable = "avx2,popcnt")]
         fn avx2<T>(f: impl FnOnce() -> T) -> T {
             f()
         }
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2, checked on the line above.
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("popcnt") {
+            // SAFETY: the CPU supports AVX2 and POPCNT, checked on the line above.
             #[allow(unsafe_code)]
             return unsafe { avx2(f) };
         }

@@ -170,7 +170,7 @@ fn compatible_row(soa: &SoaCorrespondences, i: usize, sigma2: f32, out: &mut [u6
 
 /// Set bits of `a` (integer arithmetic: the same on every CPU, with or without `popcnt`).
 fn popcount(a: &[u64]) -> u32 {
-    popcnt_dispatch(|| a.iter().map(|w| w.count_ones()).sum())
+    avx2_or_baseline(|| a.iter().map(|w| w.count_ones()).sum())
 }
 
 /// Set bits of `a & b` (AVX-512 `VPOPCNTQ` eight words at a time where the CPU has it and
@@ -182,7 +182,7 @@ fn popcount_and(a: &[u64], b: &[u64]) -> u32 {
         #[allow(unsafe_code)]
         return unsafe { popcount_and_avx512(a, b) };
     }
-    popcnt_dispatch(|| a.iter().zip(b).map(|(x, y)| (x & y).count_ones()).sum())
+    avx2_or_baseline(|| a.iter().zip(b).map(|(x, y)| (x & y).count_ones()).sum())
 }
 
 /// Whether [`popcount_and`] uses the AVX-512 kernel.
@@ -224,25 +224,6 @@ unsafe fn popcount_and_avx512(a: &[u64], b: &[u64]) -> u32 {
         total += u64::from((a[j] & b[j]).count_ones());
     }
     total as u32
-}
-
-/// Runs `f` compiled with the `popcnt` instruction when the CPU has it (the x86-64 baseline does
-/// not; `count_ones` is then a dozen shifts and masks). Integer results: identical either way.
-#[inline(always)]
-fn popcnt_dispatch<T>(f: impl FnOnce() -> T) -> T {
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "popcnt")]
-        fn with_popcnt<T>(f: impl FnOnce() -> T) -> T {
-            f()
-        }
-        if std::arch::is_x86_feature_detected!("popcnt") {
-            // SAFETY: the CPU supports POPCNT, checked on the line above.
-            #[allow(unsafe_code)]
-            return unsafe { with_popcnt(f) };
-        }
-    }
-    f()
 }
 
 /// Seed scores: the first-order degree for every correspondence, and for the `candidates` best
