@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 use crate::cloud::{Correspondences, PointCloud};
 use crate::config::{Config, LocalSets, Method};
 use crate::error::{Error, Result};
-use crate::features::compute_fpfh;
+use crate::features::{Fpfh, compute_fpfh};
 use crate::geometry::PointIndex;
 use crate::geometry::voxel::count_voxels;
 use crate::geometry::{Transform, estimate_normals, voxel_down};
@@ -137,6 +137,31 @@ pub struct Prepared {
     pub timings: Timings,
 }
 
+/// One cloud downsampled, with normals, a k-d tree and FPFH descriptors ([`Registrar::describe`]).
+#[derive(Debug)]
+pub struct Described {
+    /// The cloud after downsampling, with normals.
+    pub cloud: PointCloud,
+    /// A k-d tree over its points.
+    pub index: PointIndex,
+    /// One FPFH descriptor per point.
+    pub features: Vec<Fpfh>,
+    /// The voxel size used, metres.
+    pub voxel_size_m: f64,
+    /// Times of its stages (downsampling, normals, features).
+    pub timings: Timings,
+}
+
+/// What the back half reads of the front half's output.
+struct Parts<'a> {
+    source: &'a PointCloud,
+    target: &'a PointCloud,
+    target_index: &'a PointIndex,
+    voxel_size_m: f64,
+    voxel_auto: bool,
+    inlier_threshold_m: f64,
+}
+
 fn ms(since: Instant) -> f64 {
     since.elapsed().as_secs_f64() * 1e3
 }
@@ -230,60 +255,123 @@ impl Registrar {
     /// # Errors
     /// As [`Self::register`].
     pub fn correspondences(&self, source: &PointCloud, target: &PointCloud) -> Result<Prepared> {
-        let cfg = &self.config;
         let t0 = Instant::now();
-        source.validate("source")?;
-        target.validate("target")?;
         let (voxel, voxel_auto) = self.voxel_size(source, target)?;
-        let tau = cfg.verify.inlier_threshold_m.unwrap_or(2.0 * voxel);
-        let (src, tgt) = rayon::join(|| voxel_down(source, voxel), || voxel_down(target, voxel));
-        let (mut src, mut tgt) = (src?, tgt?);
-        for (name, c) in [("source", &src), ("target", &tgt)] {
-            if c.len() < cfg.preprocess.min_points {
-                return Err(Error::InvalidInput(format!(
-                    "the {name} cloud has {} points after downsampling with a {voxel} m voxel; at least {} are needed (use a smaller voxel size)",
-                    c.len(),
-                    cfg.preprocess.min_points
-                )));
-            }
-        }
-        let mut timings = Timings { downsample_ms: ms(t0), ..Timings::default() };
-
-        let t = Instant::now();
-        let (si, ti) = rayon::join(|| PointIndex::new(&src.points), || PointIndex::new(&tgt.points));
-        let (si, ti) = (si?, ti?);
-        let f = &cfg.features;
-        let normal_radius = f.normal_radius_voxels * voxel;
-        let normals = |c: &PointCloud, index: &PointIndex| {
-            estimate_normals(&c.points, index, normal_radius, f.normal_max_neighbors, f.normal_orientation)
+        let (src, tgt) =
+            rayon::join(|| self.describe(source, voxel, "source"), || self.describe(target, voxel, "target"));
+        let (src, tgt) = (src?, tgt?);
+        let mut timings = Timings {
+            downsample_ms: src.timings.downsample_ms.max(tgt.timings.downsample_ms),
+            normals_ms: src.timings.normals_ms.max(tgt.timings.normals_ms),
+            features_ms: src.timings.features_ms.max(tgt.timings.features_ms),
+            ..Timings::default()
         };
-        let (sn, tn) = rayon::join(|| normals(&src, &si), || normals(&tgt, &ti));
-        timings.normals_ms = ms(t);
-
         let t = Instant::now();
-        let fpfh_radius = f.fpfh_radius_voxels * voxel;
-        let (sf, tf) = rayon::join(
-            || compute_fpfh(&src.points, &sn, &si, fpfh_radius, f.fpfh_max_neighbors),
-            || compute_fpfh(&tgt.points, &tn, &ti, fpfh_radius, f.fpfh_max_neighbors),
-        );
-        src.normals = Some(sn);
-        tgt.normals = Some(tn);
-        timings.features_ms = ms(t);
-
-        let t = Instant::now();
-        let corr = match_features(&src.points, &sf, &tgt.points, &tf, &cfg.matching.options(cfg.seed))?;
+        let corr = self.match_described(&src, &tgt)?;
         timings.matching_ms = ms(t);
         timings.total_ms = ms(t0);
         Ok(Prepared {
-            source: src,
-            target: tgt,
-            target_index: ti,
+            source: src.cloud,
+            target: tgt.cloud,
+            target_index: tgt.index,
             correspondences: corr,
             voxel_size_m: voxel,
             voxel_auto,
-            inlier_threshold_m: tau,
+            inlier_threshold_m: self.inlier_threshold(voxel),
             timings,
         })
+    }
+
+    /// The inlier threshold tau for a voxel size: the configured one, or twice the voxel.
+    #[must_use]
+    pub fn inlier_threshold(&self, voxel_size_m: f64) -> f64 {
+        self.config.verify.inlier_threshold_m.unwrap_or(2.0 * voxel_size_m)
+    }
+
+    /// One cloud's share of the front half: validation, downsampling with `voxel_size_m`,
+    /// normals and FPFH. `name` labels the cloud in error messages. Multiway registration
+    /// describes each fragment once and matches the descriptions pairwise.
+    ///
+    /// # Errors
+    /// [`Error::InvalidInput`] for an empty cloud, non-finite coordinates, or too few points
+    /// after downsampling.
+    pub fn describe(&self, cloud: &PointCloud, voxel_size_m: f64, name: &str) -> Result<Described> {
+        let cfg = &self.config;
+        let voxel = voxel_size_m;
+        let t = Instant::now();
+        cloud.validate(name)?;
+        let mut down = voxel_down(cloud, voxel)?;
+        if down.len() < cfg.preprocess.min_points {
+            return Err(Error::InvalidInput(format!(
+                "the {name} cloud has {} points after downsampling with a {voxel} m voxel; at least {} are needed (use a smaller voxel size)",
+                down.len(),
+                cfg.preprocess.min_points
+            )));
+        }
+        let mut timings = Timings { downsample_ms: ms(t), ..Timings::default() };
+
+        let t = Instant::now();
+        let index = PointIndex::new(&down.points)?;
+        let f = &cfg.features;
+        let normals = estimate_normals(
+            &down.points,
+            &index,
+            f.normal_radius_voxels * voxel,
+            f.normal_max_neighbors,
+            f.normal_orientation,
+        );
+        timings.normals_ms = ms(t);
+
+        let t = Instant::now();
+        let features =
+            compute_fpfh(&down.points, &normals, &index, f.fpfh_radius_voxels * voxel, f.fpfh_max_neighbors);
+        down.normals = Some(normals);
+        timings.features_ms = ms(t);
+        timings.total_ms = timings.downsample_ms + timings.normals_ms + timings.features_ms;
+        Ok(Described { cloud: down, index, features, voxel_size_m: voxel, timings })
+    }
+
+    /// Descriptor matching between two described clouds: the putative correspondences.
+    ///
+    /// # Errors
+    /// Propagates index construction errors.
+    pub fn match_described(&self, source: &Described, target: &Described) -> Result<Correspondences> {
+        let cfg = &self.config;
+        match_features(
+            &source.cloud.points,
+            &source.features,
+            &target.cloud.points,
+            &target.features,
+            &cfg.matching.options(cfg.seed),
+        )
+    }
+
+    /// Registers two described clouds (both described with the same voxel size): matching, then
+    /// as [`Self::register_prepared`], without copying either cloud.
+    ///
+    /// # Errors
+    /// As [`Self::register_prepared`].
+    pub fn register_described(&self, source: &Described, target: &Described) -> Result<Registration> {
+        let t = Instant::now();
+        let corr = self.match_described(source, target)?;
+        let voxel = target.voxel_size_m;
+        let timings = Timings {
+            downsample_ms: source.timings.downsample_ms + target.timings.downsample_ms,
+            normals_ms: source.timings.normals_ms + target.timings.normals_ms,
+            features_ms: source.timings.features_ms + target.timings.features_ms,
+            matching_ms: ms(t),
+            total_ms: ms(t),
+            ..Timings::default()
+        };
+        let parts = Parts {
+            source: &source.cloud,
+            target: &target.cloud,
+            target_index: &target.index,
+            voxel_size_m: voxel,
+            voxel_auto: false,
+            inlier_threshold_m: self.inlier_threshold(voxel),
+        };
+        self.finish(&parts, corr, timings)
     }
 
     /// The back half of [`Self::register`]: the solver, verification, ICP and the re-check of
@@ -292,18 +380,33 @@ impl Registrar {
     /// # Errors
     /// Method `dfc` only: the model cannot be found, loaded or run.
     pub fn register_prepared(&self, prepared: Prepared) -> Result<Registration> {
+        let Prepared {
+            source,
+            target,
+            target_index,
+            correspondences,
+            voxel_size_m,
+            voxel_auto,
+            inlier_threshold_m,
+            timings,
+        } = prepared;
+        let parts = Parts {
+            source: &source,
+            target: &target,
+            target_index: &target_index,
+            voxel_size_m,
+            voxel_auto,
+            inlier_threshold_m,
+        };
+        self.finish(&parts, correspondences, timings)
+    }
+
+    /// The solver, verification, ICP and the re-check of the refined pose.
+    fn finish(&self, parts: &Parts<'_>, corr: Correspondences, mut timings: Timings) -> Result<Registration> {
         let cfg = &self.config;
         let t0 = Instant::now();
-        let Prepared {
-            source: src,
-            target: tgt,
-            target_index: ti,
-            correspondences: corr,
-            voxel_size_m: voxel,
-            voxel_auto,
-            inlier_threshold_m: tau,
-            mut timings,
-        } = prepared;
+        let (src, tgt, ti) = (parts.source, parts.target, parts.target_index);
+        let (voxel, voxel_auto, tau) = (parts.voxel_size_m, parts.voxel_auto, parts.inlier_threshold_m);
 
         let t = Instant::now();
         let mut outcome = self.solve_correspondences(&corr, tau)?;
@@ -322,26 +425,26 @@ impl Registrar {
         let mut final_t = solver_t;
         let mut icp_iterations = 0;
         let t = Instant::now();
-        let (mut fitness, mut rmse_m) = overlap(&src.points, &ti, &solver_t, tau);
+        let (mut fitness, mut rmse_m) = overlap(&src.points, ti, &solver_t, tau);
         if cfg.refine.enabled && outcome.result.is_some() {
             let r = icp(
                 &src.points,
                 &tgt.points,
                 tgt.normals.as_deref(),
-                &ti,
+                ti,
                 &solver_t,
                 &cfg.refine.params(voxel),
             );
             // A refined pose is kept unless it explains clearly fewer points than the solver's
             // (ICP that slides away, on thin structure or far from the origin, loses most of
             // them; a converging one may lose a few at the threshold's edge while getting closer).
-            let (f, e) = overlap(&src.points, &ti, &r.target_from_source, tau);
+            let (f, e) = overlap(&src.points, ti, &r.target_from_source, tau);
             if f >= ICP_KEEP_FITNESS * fitness {
                 (final_t, fitness, rmse_m, icp_iterations) = (r.target_from_source, f, e, r.iterations);
             }
         }
         timings.refine_ms = ms(t);
-        let overlap_inlier_ratio = overlap_inlier_ratio(&corr, &ti, &final_t, tau);
+        let overlap_inlier_ratio = overlap_inlier_ratio(&corr, ti, &final_t, tau);
 
         let (num_inliers, inlier_mask, num_hypotheses, runner_up_inliers) =
             outcome.result.map_or((0, Vec::new(), 0, 0), |r| {
