@@ -53,6 +53,7 @@ pub mod io;
 pub mod matching;
 pub mod metrics;
 pub mod model;
+pub mod multiway;
 pub mod pipeline;
 pub mod refine;
 pub mod solver;

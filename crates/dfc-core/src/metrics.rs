@@ -76,8 +76,92 @@ pub fn summarize(outcomes: &[(PoseError, bool)]) -> RecallSummary {
     }
 }
 
+/// Errors of an estimated trajectory (fragment poses `world_from_fragment`) against the truth.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TrajectoryError {
+    /// Absolute trajectory error: RMS distance between the estimated and true fragment origins
+    /// after the rigid alignment that best fits the first onto the second (Choi et al.; the DFC
+    /// paper reports it in cm), metres.
+    pub ate_m: f64,
+    /// RMS rotation error of the fragments relative to the first one, degrees.
+    pub rotation_rmse_deg: f64,
+    /// Largest rotation error of a fragment relative to the first one, degrees.
+    pub rotation_max_deg: f64,
+}
+
+/// [`TrajectoryError`] of `estimate` against `truth` (the same fragments in the same order).
+/// `None` for empty or unequal lists.
+#[must_use]
+pub fn trajectory_error(estimate: &[Transform], truth: &[Transform]) -> Option<TrajectoryError> {
+    if estimate.is_empty() || estimate.len() != truth.len() {
+        return None;
+    }
+    let n = estimate.len() as f64;
+    // Centre both sets of origins (f64) before the f32 Procrustes, so far-away frames keep
+    // their precision.
+    let centre = |ts: &[Transform]| {
+        let mut c = [0.0f64; 3];
+        for t in ts {
+            for k in 0..3 {
+                c[k] += t.translation[k] / n;
+            }
+        }
+        c
+    };
+    let (ce, ct) = (centre(estimate), centre(truth));
+    let pts = |ts: &[Transform], c: [f64; 3]| -> Vec<crate::cloud::Point> {
+        ts.iter().map(|t| [0, 1, 2].map(|k| (t.translation[k] - c[k]) as f32)).collect()
+    };
+    let (pe, pt) = (pts(estimate, ce), pts(truth, ct));
+    let idx: Vec<u32> = (0..pe.len() as u32).collect();
+    let align = crate::solver::svd::weighted_procrustes(&pe, &pt, &idx, &vec![1.0; pe.len()])
+        .unwrap_or(Transform::IDENTITY);
+    let mut sse = 0.0;
+    for (a, b) in pe.iter().zip(&pt) {
+        let q = align.apply_f64([f64::from(a[0]), f64::from(a[1]), f64::from(a[2])]);
+        sse += (0..3).map(|k| (q[k] - f64::from(b[k])).powi(2)).sum::<f64>();
+    }
+    let (e0, t0) = (estimate[0].inverse(), truth[0].inverse());
+    let mut rsq = 0.0;
+    let mut rmax = 0.0f64;
+    for (e, t) in estimate.iter().zip(truth) {
+        let r = pose_error(&(e0 * *e), &(t0 * *t)).rotation_deg;
+        rsq += r * r;
+        rmax = rmax.max(r);
+    }
+    Some(TrajectoryError {
+        ate_m: (sse / n).sqrt(),
+        rotation_rmse_deg: (rsq / n).sqrt(),
+        rotation_max_deg: rmax,
+    })
+}
+
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn trajectory_error_ignores_the_world_frame_and_sees_a_displaced_fragment() {
+        let truth: Vec<Transform> = (0..5)
+            .map(|k| {
+                Transform::from_axis_angle(
+                    [0.0, 0.0, 1.0],
+                    0.3 * k as f64,
+                    [k as f64, (k * k) as f64 * 0.1, 0.0],
+                )
+            })
+            .collect();
+        // The same trajectory in another world frame: no error.
+        let g = Transform::from_axis_angle([1.0, 0.2, 0.0], 0.8, [100.0, -50.0, 3.0]);
+        let moved: Vec<Transform> = truth.iter().map(|t| g * *t).collect();
+        let e = trajectory_error(&moved, &truth).unwrap();
+        assert!(e.ate_m < 1e-5 && e.rotation_rmse_deg < 1e-5, "{e:?}");
+        // One fragment 10 cm off.
+        let mut off = truth.clone();
+        off[2].translation[0] += 0.1;
+        let e = trajectory_error(&off, &truth).unwrap();
+        assert!(e.ate_m > 0.02 && e.ate_m < 0.1, "{e:?}");
+        assert!(trajectory_error(&off[..2], &truth).is_none());
+    }
     use super::*;
 
     #[test]

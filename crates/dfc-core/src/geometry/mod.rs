@@ -3,6 +3,7 @@
 
 pub mod eigen;
 pub mod index;
+pub mod lie;
 pub mod normals;
 pub mod transform;
 pub mod voxel;

@@ -61,14 +61,30 @@ fn parse_f64(s: &str, what: &str, line: usize, path: &Path) -> Result<f64> {
 }
 
 fn parse_matrix(text: &str, line: usize, path: &Path) -> Result<Transform> {
-    let v: Vec<f64> = text
-        .split_whitespace()
-        .map(|s| parse_f64(s, "target_from_source", line, path))
-        .collect::<Result<_>>()?;
+    parse_transform(text, "target_from_source", line, path)
+}
+
+/// A rigid transform from 16 row-major numbers in column `what` of `line`.
+pub(crate) fn parse_transform(text: &str, what: &str, line: usize, path: &Path) -> Result<Transform> {
+    let v: Vec<f64> =
+        text.split_whitespace().map(|s| parse_f64(s, what, line, path)).collect::<Result<_>>()?;
     let m: [f64; 16] = v.as_slice().try_into().map_err(|_| {
-        Error::format(path, format!("line {line}: `target_from_source` has {} numbers, expected 16", v.len()))
+        Error::format(path, format!("line {line}: `{what}` has {} numbers, expected 16", v.len()))
     })?;
-    Ok(Transform::from_row_major(&m))
+    let t = Transform::from_row_major(&m);
+    let r = &t.rotation;
+    let det = r[0][0] * (r[1][1] * r[2][2] - r[1][2] * r[2][1])
+        - r[0][1] * (r[1][0] * r[2][2] - r[1][2] * r[2][0])
+        + r[0][2] * (r[1][0] * r[2][1] - r[1][1] * r[2][0]);
+    if (det - 1.0).abs() > 1e-3 {
+        return Err(Error::format(
+            path,
+            format!(
+                "line {line}: `{what}` is not a rigid transform (its rotation's determinant is {det:.4})"
+            ),
+        ));
+    }
+    Ok(t)
 }
 
 /// Reads a `pairs.tsv` manifest.

@@ -9,6 +9,7 @@ pub mod manifest;
 pub mod npy;
 pub mod pcd;
 pub mod ply;
+pub mod sequence;
 pub mod xyz;
 
 use std::path::Path;

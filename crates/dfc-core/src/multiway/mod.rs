@@ -1,0 +1,419 @@
+//! Multiway registration: many fragments of one scene in, one pose per fragment
+//! (`world_from_fragment`, the first fragment's frame as the world) out.
+//!
+//! The steps, in order ([`register_multiway`]):
+//!
+//! 1. Every fragment is described once ([`Registrar::describe`]: downsampling, normals, FPFH),
+//!    all with one voxel size.
+//! 2. Every pair is registered ([`Registrar::register_described`]), in parallel across pairs.
+//! 3. **Which edges to trust.** Only pairs that pass dfc's own verification become edges; there
+//!    is no privileged "odometry" edge (a wrong consecutive pair is as likely as a wrong loop
+//!    closure, and a trusted wrong edge cannot be pruned later). Then cycle consistency: for every
+//!    triangle of edges, the composed transform must bring the third fragment's points back to
+//!    within [`MultiwayParams::triangle_tolerance_taus`] inlier thresholds (RMS); the edge that
+//!    most triangles contradict, and fewer confirm, is dropped, one at a time, until no edge is
+//!    contradicted by more triangles than confirm it.
+//! 4. Initial poses from the maximum spanning tree of the remaining edges (weight: inlier
+//!    correspondences), rooted at the first fragment.
+//! 5. The robust pose graph ([`pose_graph::optimize`], line process on every edge), the edges
+//!    whose weight falls below [`MultiwayParams::prune_weight`] removed, and a second optimisation
+//!    on the rest.
+//!
+//! Fragments that no trusted edge connects to the first one are reported unregistered.
+
+pub mod pose_graph;
+
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::cloud::PointCloud;
+use crate::error::{Error, Result};
+use crate::geometry::Transform;
+use crate::pipeline::{Described, Registrar};
+use pose_graph::{Edge, information_matrix, optimize};
+
+/// Settings of the multiway stages after pairwise registration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MultiwayParams {
+    /// A triangle of edges is consistent when composing two of them moves the third fragment's
+    /// points within this many inlier thresholds (RMS) of where the third edge puts them.
+    pub triangle_tolerance_taus: f64,
+    /// The line process's scale: an edge whose residual moves its overlap points by this many
+    /// inlier thresholds (RMS) gets weight 1/4.
+    pub line_process_taus: f64,
+    /// Edges whose line-process weight ends below this are pruned (`Open3D`'s
+    /// `edge_prune_threshold`).
+    pub prune_weight: f64,
+    /// Information matrices count the target points with a moved source point within this many
+    /// voxels (`Open3D` uses 1.5).
+    pub information_distance_voxels: f64,
+    /// Levenberg-Marquardt iterations per optimisation, at most.
+    pub max_iterations: usize,
+}
+
+impl Default for MultiwayParams {
+    fn default() -> Self {
+        Self {
+            triangle_tolerance_taus: 3.0,
+            line_process_taus: 1.0,
+            prune_weight: 0.25,
+            information_distance_voxels: 1.5,
+            max_iterations: 100,
+        }
+    }
+}
+
+/// What became of a pair.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EdgeStatus {
+    /// Pairwise registration did not verify it: not an edge.
+    Unverified,
+    /// Dropped by the cycle-consistency test.
+    Inconsistent,
+    /// Pruned by the pose graph's line process.
+    Pruned,
+    /// An edge of the final pose graph.
+    Kept,
+}
+
+/// One registered pair.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EdgeReport {
+    /// Index of the target fragment (the lower one).
+    pub target: usize,
+    /// Index of the source fragment.
+    pub source: usize,
+    /// The pairwise `target_from_source`.
+    pub target_from_source: Transform,
+    /// Whether the pairwise registration verified.
+    pub verified: bool,
+    /// Why it did not.
+    pub reason: Option<String>,
+    /// Inlier correspondences of the pairwise registration.
+    pub num_inliers: usize,
+    /// Its fitness.
+    pub fitness: f64,
+    /// What the multiway stages made of it.
+    pub status: EdgeStatus,
+    /// Its final line-process weight (`None` if it was not in the pose graph).
+    pub weight: Option<f64>,
+}
+
+/// Wall time of each multiway stage, milliseconds.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct MultiwayTimings {
+    /// Describing every fragment.
+    pub describe_ms: f64,
+    /// Registering every pair.
+    pub pairwise_ms: f64,
+    /// Edge selection and the pose graph.
+    pub graph_ms: f64,
+    /// Everything.
+    pub total_ms: f64,
+}
+
+/// The result of a multiway registration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Multiway {
+    /// Per fragment: `world_from_fragment` (identity for the first, and for unregistered ones).
+    pub world_from_fragment: Vec<Transform>,
+    /// Per fragment: whether trusted edges connect it to the first fragment.
+    pub registered: Vec<bool>,
+    /// Every pair tried.
+    pub edges: Vec<EdgeReport>,
+    /// The voxel size used, metres.
+    pub voxel_size_m: f64,
+    /// The inlier threshold tau, metres.
+    pub inlier_threshold_m: f64,
+    /// Levenberg-Marquardt iterations, both optimisations.
+    pub graph_iterations: usize,
+    /// Wall times.
+    pub timings: MultiwayTimings,
+}
+
+fn ms(since: Instant) -> f64 {
+    since.elapsed().as_secs_f64() * 1e3
+}
+
+/// RMS displacement of `points` under `t`.
+fn rms_motion(points: &[crate::cloud::Point], t: &Transform) -> f64 {
+    if points.is_empty() {
+        return 0.0;
+    }
+    let sse: f64 = points
+        .iter()
+        .map(|p| {
+            let q = t.apply(*p);
+            (0..3).map(|k| f64::from(q[k] - p[k]).powi(2)).sum::<f64>()
+        })
+        .sum();
+    (sse / points.len() as f64).sqrt()
+}
+
+/// At most `n` points of `points`, evenly strided.
+fn sample(points: &[crate::cloud::Point], n: usize) -> Vec<crate::cloud::Point> {
+    let step = points.len().div_ceil(n.max(1)).max(1);
+    points.iter().step_by(step).copied().collect()
+}
+
+/// Indices of the trusted edges after the cycle-consistency test (see the module doc).
+fn consistent_edges(
+    candidates: &[usize],
+    reports: &[EdgeReport],
+    samples: &[Vec<crate::cloud::Point>],
+    tolerance_m: f64,
+) -> Vec<usize> {
+    let key = |e: &EdgeReport| (e.target, e.source);
+    let mut alive: BTreeMap<(usize, usize), usize> =
+        candidates.iter().map(|&k| (key(&reports[k]), k)).collect();
+    // j_from_i for any ordered pair with an edge.
+    let rel = |alive: &BTreeMap<(usize, usize), usize>, a: usize, b: usize| -> Option<Transform> {
+        // a_from_b.
+        if a < b {
+            alive.get(&(a, b)).map(|&k| reports[k].target_from_source)
+        } else {
+            alive.get(&(b, a)).map(|&k| reports[k].target_from_source.inverse())
+        }
+    };
+    loop {
+        let mut score: BTreeMap<usize, (usize, usize)> = alive.values().map(|&k| (k, (0, 0))).collect();
+        let nodes: Vec<usize> = {
+            let mut v: Vec<usize> = alive.keys().flat_map(|&(a, b)| [a, b]).collect();
+            v.sort_unstable();
+            v.dedup();
+            v
+        };
+        for (&(a, b), &kab) in &alive {
+            for &c in &nodes {
+                if c <= b {
+                    continue;
+                }
+                let (Some(ab), Some(bc), Some(ac)) =
+                    (rel(&alive, a, b), rel(&alive, b, c), rel(&alive, a, c))
+                else {
+                    continue;
+                };
+                // c_from_c: identity when the three agree.
+                let loop_t = ac.inverse() * ab * bc;
+                let ok = rms_motion(&samples[c], &loop_t) <= tolerance_m;
+                for k in [kab, alive[&(b, c)], alive[&(a, c)]] {
+                    let s = score.get_mut(&k).expect("edge is alive");
+                    if ok {
+                        s.0 += 1;
+                    } else {
+                        s.1 += 1;
+                    }
+                }
+            }
+        }
+        // The most contradicted edge (ties: fewer inliers, then the later pair).
+        let worst = score
+            .iter()
+            .filter(|(_, (good, bad))| bad > good)
+            .max_by(|x, y| {
+                let dx = x.1.1 as i64 - x.1.0 as i64;
+                let dy = y.1.1 as i64 - y.1.0 as i64;
+                dx.cmp(&dy).then(reports[*y.0].num_inliers.cmp(&reports[*x.0].num_inliers)).then(x.0.cmp(y.0))
+            })
+            .map(|(&k, _)| k);
+        match worst {
+            Some(k) => {
+                alive.remove(&key(&reports[k]));
+            }
+            None => break,
+        }
+    }
+    alive.into_values().collect()
+}
+
+/// Fragments reachable from fragment 0 over `edges`.
+fn reachable(n: usize, edges: &[(usize, usize)]) -> Vec<bool> {
+    let mut seen = vec![false; n];
+    if n == 0 {
+        return seen;
+    }
+    seen[0] = true;
+    let mut stack = vec![0];
+    while let Some(u) = stack.pop() {
+        for &(a, b) in edges {
+            for (x, y) in [(a, b), (b, a)] {
+                if x == u && !seen[y] {
+                    seen[y] = true;
+                    stack.push(y);
+                }
+            }
+        }
+    }
+    seen
+}
+
+/// Initial poses from the maximum spanning tree (by inlier count) over `edges`, from fragment 0.
+fn spanning_tree_poses(n: usize, edges: &[usize], reports: &[EdgeReport]) -> Vec<Transform> {
+    let mut poses = vec![Transform::IDENTITY; n];
+    let mut done = vec![false; n];
+    if n == 0 {
+        return poses;
+    }
+    done[0] = true;
+    loop {
+        // The heaviest edge from the tree to a new fragment (ties: the earlier edge).
+        let mut best: Option<(usize, usize)> = None;
+        for &k in edges {
+            let e = &reports[k];
+            if done[e.target] != done[e.source]
+                && best.is_none_or(|(b, _)| e.num_inliers > reports[b].num_inliers)
+            {
+                best = Some((k, 0));
+            }
+        }
+        let Some((k, _)) = best else { break };
+        let e = &reports[k];
+        if done[e.target] {
+            poses[e.source] = poses[e.target] * e.target_from_source;
+            done[e.source] = true;
+        } else {
+            poses[e.target] = poses[e.source] * e.target_from_source.inverse();
+            done[e.target] = true;
+        }
+    }
+    poses
+}
+
+/// Registers `clouds` (at least two) into the frame of the first; `names` label them in errors.
+/// `progress(done, total)` is called as pairs finish.
+///
+/// # Errors
+/// [`Error::InvalidInput`] for fewer than two clouds or a cloud the pipeline refuses (named);
+/// method `dfc`: the model cannot be loaded or run.
+pub fn register_multiway(
+    registrar: &Registrar,
+    clouds: &[PointCloud],
+    names: &[String],
+    params: &MultiwayParams,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Multiway> {
+    let t0 = Instant::now();
+    let n = clouds.len();
+    if n < 2 {
+        return Err(Error::InvalidInput(format!("multiway registration needs at least two clouds, got {n}")));
+    }
+    let label = |k: usize| names.get(k).cloned().unwrap_or_else(|| format!("fragment {k}"));
+    let largest = clouds.iter().max_by_key(|c| c.len()).expect("n >= 2");
+    let (voxel, _) = registrar.voxel_size(largest, largest)?;
+    let tau = registrar.inlier_threshold(voxel);
+    let described: Vec<Described> = clouds
+        .par_iter()
+        .enumerate()
+        .map(|(k, c)| registrar.describe(c, voxel, &label(k)))
+        .collect::<Result<_>>()?;
+    let describe_ms = ms(t0);
+
+    let t = Instant::now();
+    let pairs: Vec<(usize, usize)> = (0..n).flat_map(|i| (i + 1..n).map(move |j| (i, j))).collect();
+    let done = AtomicUsize::new(0);
+    let registrations: Vec<_> = pairs
+        .par_iter()
+        .map(|&(i, j)| {
+            let r = registrar.register_described(&described[j], &described[i]);
+            progress(done.fetch_add(1, Ordering::Relaxed) + 1, pairs.len());
+            r
+        })
+        .collect::<Result<_>>()?;
+    let pairwise_ms = ms(t);
+
+    let t = Instant::now();
+    let mut reports: Vec<EdgeReport> = pairs
+        .iter()
+        .zip(&registrations)
+        .map(|(&(i, j), r)| EdgeReport {
+            target: i,
+            source: j,
+            target_from_source: r.target_from_source,
+            verified: r.verified,
+            reason: r.reason.clone(),
+            num_inliers: r.num_inliers,
+            fitness: r.fitness,
+            status: if r.verified { EdgeStatus::Inconsistent } else { EdgeStatus::Unverified },
+            weight: None,
+        })
+        .collect();
+    let samples: Vec<_> = described.iter().map(|d| sample(&d.cloud.points, 500)).collect();
+    let verified: Vec<usize> = (0..reports.len()).filter(|&k| reports[k].verified).collect();
+    let mut trusted = consistent_edges(&verified, &reports, &samples, params.triangle_tolerance_taus * tau);
+    trusted.sort_unstable();
+
+    let mut poses = spanning_tree_poses(n, &trusted, &reports);
+    let information: BTreeMap<usize, pose_graph::Mat6> = trusted
+        .par_iter()
+        .map(|&k| {
+            let e = &reports[k];
+            let m = information_matrix(
+                &described[e.source].index,
+                &described[e.target].cloud.points,
+                &e.target_from_source,
+                params.information_distance_voxels * voxel,
+            );
+            (k, m)
+        })
+        .collect();
+    let mut graph_iterations = 0;
+    let mut in_graph = trusted.clone();
+    for pass in 0..2 {
+        let connected = reachable(
+            n,
+            &in_graph.iter().map(|&k| (reports[k].target, reports[k].source)).collect::<Vec<_>>(),
+        );
+        in_graph.retain(|&k| connected[reports[k].target] && connected[reports[k].source]);
+        let edges: Vec<Edge> = in_graph
+            .iter()
+            .map(|&k| Edge {
+                target: reports[k].target,
+                source: reports[k].source,
+                target_from_source: reports[k].target_from_source,
+                information: information[&k],
+            })
+            .collect();
+        if edges.is_empty() {
+            break;
+        }
+        let mean_points = edges.iter().map(|e| e.information[5][5]).sum::<f64>() / edges.len() as f64;
+        let mu = (params.line_process_taus * tau).powi(2) * mean_points;
+        let out = optimize(&mut poses, &edges, 0, mu, params.max_iterations);
+        graph_iterations += out.iterations;
+        for (&k, &w) in in_graph.iter().zip(&out.weights) {
+            reports[k].weight = Some(w);
+            reports[k].status = if w < params.prune_weight { EdgeStatus::Pruned } else { EdgeStatus::Kept };
+        }
+        in_graph.retain(|&k| reports[k].status == EdgeStatus::Kept);
+        if pass == 1 || in_graph.len() == edges.len() {
+            break;
+        }
+    }
+    for k in &trusted {
+        if !in_graph.contains(k) {
+            reports[*k].status = EdgeStatus::Pruned;
+        }
+    }
+    let registered =
+        reachable(n, &in_graph.iter().map(|&k| (reports[k].target, reports[k].source)).collect::<Vec<_>>());
+    for (p, &ok) in poses.iter_mut().zip(&registered) {
+        if !ok {
+            *p = Transform::IDENTITY;
+        }
+    }
+    let graph_ms = ms(t);
+    Ok(Multiway {
+        world_from_fragment: poses,
+        registered,
+        edges: reports,
+        voxel_size_m: voxel,
+        inlier_threshold_m: tau,
+        graph_iterations,
+        timings: MultiwayTimings { describe_ms, pairwise_ms, graph_ms, total_ms: ms(t0) },
+    })
+}
