@@ -112,7 +112,7 @@ impl IndoorParams {
 }
 
 /// An axis-aligned rectangle on the floor `[x0, y0, x1, y1]`, metres.
-type Rect = [f64; 4];
+pub(crate) type Rect = [f64; 4];
 
 fn overlaps(a: &Rect, b: &Rect) -> bool {
     a[0] < b[2] && b[0] < a[2] && a[1] < b[3] && b[1] < a[3]
@@ -385,12 +385,12 @@ fn footprint(k: u32) -> (f64, f64, bool) {
 }
 
 /// The world: the rooms' scene and the room the camera walks in `[x0, y0, x1, y1]`.
-struct World {
-    scene: Scene,
-    room: Rect,
+pub(crate) struct World {
+    pub(crate) scene: Scene,
+    pub(crate) room: Rect,
 }
 
-fn build_world(rng: &mut ChaCha8Rng) -> World {
+pub(crate) fn build_world(rng: &mut ChaCha8Rng) -> World {
     let mut b = SceneBuilder::default();
     let n_rooms = rng.random_range(2..=3usize);
     let depth = rng.random_range(3.5..6.0);
@@ -605,7 +605,13 @@ fn quantise_depth(z: f64) -> f64 {
 }
 
 /// Casts one frame; returns world points (f32).
-fn render_frame(scene: &Scene, p: &IndoorParams, pose: &Transform, noise: bool, seed: u64) -> Vec<Point> {
+pub(crate) fn render_frame(
+    scene: &Scene,
+    p: &IndoorParams,
+    pose: &Transform,
+    noise: bool,
+    seed: u64,
+) -> Vec<Point> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let stride = p.pixel_stride;
     let ju = rng.random_range(0..stride);
@@ -741,7 +747,7 @@ impl FrameCache<'_> {
 /// What a TSDF does to noisy depth, cheaply: each fused point is projected onto the plane fitted
 /// (PCA) to the raw points of all frames within `radius_m`, which averages the depth noise of
 /// the frames that saw the surface (and, like a TSDF, rounds corners a little).
-fn smooth(fused: &[Point], raw: &[Point], radius_m: f64) -> Result<Vec<Point>> {
+pub(crate) fn smooth(fused: &[Point], raw: &[Point], radius_m: f64) -> Result<Vec<Point>> {
     let index = PointIndex::new(raw)?;
     Ok(fused
         .par_iter()

@@ -15,6 +15,10 @@
 //! 3. [`Kind::Object`], like the Stanford bunny scans: a composite shape scanned from several
 //!    viewpoints around it.
 //!
+//! For multiway registration, [`sequence`] makes ICL-NUIM-like sequences instead of pairs: one
+//! indoor scene, a camera walk that comes back to where it started, and many fragments with
+//! exact `world_from_fragment` poses (`dfc synth --kind indoor --sequence N`).
+//!
 //! Each pair's source gets a random rigid motion (rotation uniform on SO(3)); the ground truth
 //! `target_from_source` maps source points onto the target (`p_target = T * p_source`). The
 //! overlap of each pair (see [`stats::overlap_ratio`]) is steered into the requested range.
@@ -40,6 +44,7 @@ mod math;
 pub mod object;
 pub mod outdoor;
 pub mod scene;
+pub mod sequence;
 pub mod stats;
 
 use std::path::Path;
