@@ -41,6 +41,12 @@ pub enum Command {
         after_help = "Examples:\n  dfc eval tests/data/demo/pairs.tsv\n  dfc eval ../shared/data/real/pairs.tsv --methods geometric,ransac\n  dfc eval 3DMatch/7-scenes-redkitchen/gt.log --fragments fragments/7-scenes-redkitchen --json"
     )]
     Eval(EvalArgs),
+    /// Register many fragments of one scene into the first one's frame (pairwise registration
+    /// of every pair, then a robust pose graph) and write the poses.
+    #[command(
+        after_help = "Examples:\n  dfc multiway tests/data/multiway/redkitchen4/*.ply --preset indoor --poses-out poses.tsv\n  dfc multiway --gt tests/data/multiway/redkitchen4/sequence.tsv --preset indoor --map-out map.ply --json\n\nWith --gt and no CLOUD, the clouds are the sequence's. Exit code 1 when some fragment could not be\nconnected to the first by trusted pairs (its pose is then the identity and `registered` false)."
+    )]
+    Multiway(MultiwayArgs),
     /// Run the robust solver on correspondences you bring (N x 6: source xyz, target xyz).
     #[command(
         after_help = "Examples:\n  dfc solve matches.npy --inlier-threshold-m 0.1\n  dfc solve matches.txt --inlier-threshold-m 0.6 --method ransac --json"
@@ -49,9 +55,10 @@ pub enum Command {
     /// Print the configuration (defaults, a preset, or a config file with flags applied) as TOML.
     #[command(after_help = "Example:\n  dfc config --preset outdoor > outdoor.toml")]
     Config(ConfigArgs),
-    /// Generate synthetic scan pairs with exact ground truth (a pairs.tsv manifest and PLY files).
+    /// Generate synthetic scan pairs with exact ground truth (a pairs.tsv manifest and PLY files),
+    /// or a multiway sequence of fragments with exact poses (--sequence).
     #[command(
-        after_help = "Examples:\n  dfc synth --kind indoor --pairs 100 --overlap 0.3-1 --seed 1 --out synth/3dmatch\n  dfc synth --kind indoor --pairs 100 --overlap 0.1-0.3 --seed 2 --out synth/3dlomatch\n  dfc synth --kind outdoor --pairs 50 --seed 3 --out synth/kitti\n  dfc synth --kind object --pairs 20 --seed 4 --out synth/object\n  dfc synth --stats synth/3dmatch/pairs.tsv   (realism statistics of any manifest)"
+        after_help = "Examples:\n  dfc synth --kind indoor --pairs 100 --overlap 0.3-1 --seed 1 --out synth/3dmatch\n  dfc synth --kind indoor --pairs 100 --overlap 0.1-0.3 --seed 2 --out synth/3dlomatch\n  dfc synth --kind outdoor --pairs 50 --seed 3 --out synth/kitti\n  dfc synth --kind object --pairs 20 --seed 4 --out synth/object\n  dfc synth --kind indoor --sequence 20 --seed 1 --out synth/sequence   (multiway: sequence.tsv, overlaps.tsv)\n  dfc synth --stats synth/3dmatch/pairs.tsv   (realism statistics of any manifest)"
     )]
     Synth(SynthArgs),
 }
@@ -133,6 +140,29 @@ pub struct EvalArgs {
     pub pipeline: PipelineArgs,
 }
 
+/// `dfc multiway`.
+#[derive(Debug, Args)]
+pub struct MultiwayArgs {
+    /// The fragments (.ply, .pcd, .xyz, .txt, .npy), in order; the first defines the world frame.
+    pub clouds: Vec<PathBuf>,
+    /// Solver for the pairs: sc2 (the default), geometric, dfc or ransac.
+    #[arg(long, value_name = "NAME")]
+    pub method: Option<String>,
+    /// Write the poses as a sequence.tsv (name, cloud, world_from_fragment).
+    #[arg(long, value_name = "POSES.tsv")]
+    pub poses_out: Option<PathBuf>,
+    /// Write every registered fragment, moved into the world frame and voxelised, to this PLY.
+    #[arg(long, value_name = "MAP.ply")]
+    pub map_out: Option<PathBuf>,
+    /// Ground truth: a sequence.tsv with the same fragments in the same order (or, without
+    /// CLOUD arguments, the fragments themselves): print ATE and rotation errors against it.
+    #[arg(long, value_name = "SEQUENCE.tsv")]
+    pub gt: Option<PathBuf>,
+    /// Pipeline options.
+    #[command(flatten)]
+    pub pipeline: PipelineArgs,
+}
+
 /// `dfc solve`.
 #[derive(Debug, Args)]
 pub struct SolveArgs {
@@ -174,8 +204,18 @@ pub struct SynthArgs {
     #[arg(long, value_name = "KIND", default_value = "indoor")]
     pub kind: String,
     /// Number of pairs to generate.
-    #[arg(long, value_name = "N", required_unless_present_any = ["stats", "from_real"])]
+    #[arg(long, value_name = "N", required_unless_present_any = ["stats", "from_real", "sequence"])]
     pub pairs: Option<usize>,
+    /// Instead of pairs, one multiway sequence of N fragments (needs --kind indoor): a camera
+    /// walk through one generated room that comes back to where it started, each fragment in
+    /// its first camera's frame: DIR/sequence.tsv (name, cloud, world_from_fragment),
+    /// DIR/overlaps.tsv (every pair's overlap at the true poses) and DIR/clouds/frag_*.ply.
+    #[arg(long, value_name = "N", conflicts_with_all = ["pairs", "overlap", "stats", "from_real"])]
+    pub sequence: Option<usize>,
+    /// With --sequence: depth frames fused per fragment, spread over its part of the walk
+    /// [default: 15].
+    #[arg(long, value_name = "K", requires = "sequence")]
+    pub frames_per_fragment: Option<usize>,
     /// Accepted overlap range LO-HI, fractions (default: 0.3-1 indoor and object, 0-1 outdoor;
     /// 0.1-0.3 with --from-real). Indoor pairs are labelled 3dmatch (overlap >= 0.3) or 3dlomatch.
     #[arg(long, value_name = "LO-HI")]
@@ -203,7 +243,7 @@ pub struct SynthArgs {
     /// Master seed: the same seed and options give byte-identical files.
     #[arg(long, value_name = "S", default_value_t = 0)]
     pub seed: u64,
-    /// Output folder (created): DIR/pairs.tsv and DIR/clouds/*.ply.
+    /// Output folder (created): DIR/pairs.tsv (DIR/sequence.tsv with --sequence) and DIR/clouds/*.ply.
     #[arg(long, value_name = "DIR", required_unless_present = "stats")]
     pub out: Option<PathBuf>,
     /// No sensor noise, quantisation or random dropouts (points lie exactly on the surfaces).

@@ -1,5 +1,6 @@
-//! `dfc synth`: synthetic pairs with ground truth, lower-overlap pairs cropped from real ones
-//! (`--from-real`), and the realism statistics of a manifest.
+//! `dfc synth`: synthetic pairs with ground truth, multiway sequences of fragments with exact
+//! poses (`--sequence`), lower-overlap pairs cropped from real ones (`--from-real`), and the
+//! realism statistics of a manifest.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -7,6 +8,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use dfc_synth::crop::{CropEvent, CropOptions, parse_dataset_crops, write_from_real};
+use dfc_synth::sequence::{SequenceEvent, SequenceOptions, write_sequence};
 use dfc_synth::stats::pair_stats;
 use dfc_synth::{Kind, SynthOptions, parse_overlap, write_dataset};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -22,6 +24,17 @@ pub fn run(cli: &Cli, args: &SynthArgs) -> Result<u8> {
         return from_real(cli, args, manifest);
     }
     let kind: Kind = args.kind.parse()?;
+    // clap's `requires` is skipped when the required flag conflicts with one that is present
+    // (clap-rs/clap#4520: `--pairs`), so it is checked here as well.
+    if args.frames_per_fragment.is_some() && args.sequence.is_none() {
+        bail!("--frames-per-fragment needs --sequence N");
+    }
+    if let Some(fragments) = args.sequence {
+        if kind != Kind::Indoor {
+            bail!("--sequence needs --kind indoor (got --kind {})", kind.name());
+        }
+        return sequence(cli, args, fragments);
+    }
     let mut options = SynthOptions::new(kind, args.seed);
     if let Some(o) = &args.overlap {
         options.overlap = Some(parse_overlap(o)?);
@@ -63,6 +76,74 @@ pub fn run(cli: &Cli, args: &SynthArgs) -> Result<u8> {
             specs.len(),
             counts.join(", "),
             out.join("pairs.tsv").display()
+        );
+    }
+    Ok(0)
+}
+
+/// `dfc synth --kind indoor --sequence N --out DIR`.
+fn sequence(cli: &Cli, args: &SynthArgs, fragments: usize) -> Result<u8> {
+    let mut options = SequenceOptions::new(fragments, args.seed);
+    if let Some(k) = args.frames_per_fragment {
+        options.frames_per_fragment = k;
+    }
+    options.noise = !args.noiseless;
+    options.validate()?;
+    let out = args.out.as_deref().context("--out DIR is required")?;
+    let bar = ProgressBar::new(fragments as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} fragments, {elapsed} (eta {eta})")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    bar.set_prefix("dfc synth sequence");
+    let start = Instant::now();
+    let json = cli.json;
+    let seq = write_sequence(&options, out, &|event| match event {
+        SequenceEvent::Fragment { index, .. } => bar.set_position(index as u64 + 1),
+        SequenceEvent::Rejected { attempt, reason } => {
+            bar.set_position(0);
+            if !json {
+                bar.println(format!("scene {attempt} rejected: {reason}; trying another"));
+            }
+        }
+        SequenceEvent::Overlaps => bar.set_message("overlaps"),
+    })
+    .with_context(|| format!("cannot generate the sequence in {}", out.display()))?;
+    bar.finish_and_clear();
+    let secs = start.elapsed().as_secs_f64();
+    let count = |lo: f64, hi: f64, loops_only: bool| {
+        seq.overlaps
+            .iter()
+            .filter(|o| o.overlap >= lo && o.overlap < hi && (!loops_only || o.j > o.i + 1))
+            .count()
+    };
+    let (high, low, high_loops, low_loops) =
+        (count(0.3, 2.0, false), count(0.1, 0.3, false), count(0.3, 2.0, true), count(0.1, 0.3, true));
+    let odometry_min =
+        seq.overlaps.iter().filter(|o| o.j == o.i + 1).map(|o| o.overlap).fold(f64::INFINITY, f64::min);
+    let mut points: Vec<f64> = seq.fragments.iter().map(|f| f.points_at_voxel as f64).collect();
+    let points_median = median(&mut points);
+    let (points_min, points_max) = (points[0], points[points.len() - 1]);
+    if json {
+        let msg = serde_json::json!({"type": "synth", "data": {
+            "kind": Kind::Indoor.name(), "sequence": seq.fragments.len(), "frames_per_fragment": options.frames_per_fragment,
+            "seed": args.seed, "rejected_scenes": seq.rejected_scenes,
+            "points_at_5cm": {"min": points_min, "median": points_median, "max": points_max},
+            "pairs": seq.overlaps.len(), "pairs_above_0_3": high, "pairs_0_1_to_0_3": low,
+            "loop_closures_above_0_3": high_loops, "loop_closures_0_1_to_0_3": low_loops,
+            "odometry_min_overlap": odometry_min,
+            "manifest": out.join("sequence.tsv"), "overlaps": out.join("overlaps.tsv"), "seconds": secs}});
+        println!("{msg}");
+    } else {
+        println!(
+            "wrote {} fragments ({points_min:.0} / {points_median:.0} / {points_max:.0} points min / median / max at 5 cm) to {} in {secs:.1} s",
+            seq.fragments.len(),
+            out.join("sequence.tsv").display()
+        );
+        println!(
+            "pair overlaps ({}): {high} above 0.3 ({high_loops} of them loop closures, i.e. not consecutive), {low} in 0.1-0.3 ({low_loops} loop closures); consecutive fragments at least {odometry_min:.3}",
+            out.join("overlaps.tsv").display()
         );
     }
     Ok(0)
