@@ -286,3 +286,66 @@ fn synth_is_deterministic_and_evaluates() {
         assert_eq!(o.status.code(), Some(2), "{bad:?}: {}", stderr(&o));
     }
 }
+
+#[test]
+fn multiway_writes_poses_and_reports_ate() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let seq = data("multiway/redkitchen4/sequence.tsv");
+    let poses = dir.join("poses.tsv").display().to_string();
+    let map = dir.join("map.ply").display().to_string();
+    let o = dfc(&[
+        "multiway",
+        "--gt",
+        &seq,
+        "--preset",
+        "indoor",
+        "--poses-out",
+        &poses,
+        "--map-out",
+        &map,
+        "--json",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+    assert_eq!(v["type"], "multiway");
+    assert_eq!(v["fragments"].as_array().unwrap().len(), 4);
+    assert_eq!(v["pairs"], 6);
+    assert!(v["gt"]["ate_cm"].as_f64().unwrap() < 2.5, "{}", v["gt"]);
+    for key in ["describe", "pairwise", "graph", "refine", "total"] {
+        assert!(v["timings_ms"][key].is_number(), "missing timings_ms.{key}");
+    }
+    // The poses file is a sequence.tsv that reads back, with the clouds it was given.
+    let back = dfc_core::io::sequence::read_sequence_tsv(Path::new(&poses)).unwrap();
+    assert_eq!(back.len(), 4);
+    assert!(back.iter().all(|f| f.cloud.exists()), "{back:?}");
+    assert!(dfc_core::io::read_cloud(&map).unwrap().len() > 5_000);
+
+    // Plain output, the clouds given one by one.
+    let clouds: Vec<String> = back.iter().map(|f| f.cloud.display().to_string()).collect();
+    let mut args = vec!["multiway", "--preset", "indoor"];
+    args.extend(clouds.iter().map(String::as_str));
+    let o = dfc(&args);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(stdout(&o).contains("6 pairs: 6 verified"), "{}", stdout(&o));
+}
+
+#[test]
+fn multiway_bad_input_exits_2() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let one = data("demo/cloud_bin_0.ply");
+    let o = dfc(&["multiway", &one, "--preset", "indoor"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("at least two clouds"), "{}", stderr(&o));
+    let missing = dir.join("nope.ply").display().to_string();
+    let o = dfc(&["multiway", &one, &missing, "--preset", "indoor"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("nope.ply"), "{}", stderr(&o));
+    let seq = data("multiway/redkitchen4/sequence.tsv");
+    let o = dfc(&["multiway", &one, &data("demo/cloud_bin_1.ply"), "--gt", &seq]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("has 4 fragments, but 2 clouds"), "{}", stderr(&o));
+    let o = dfc(&["multiway"]);
+    assert_eq!(o.status.code(), Some(2));
+}

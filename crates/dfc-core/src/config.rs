@@ -30,6 +30,8 @@ pub struct Config {
     pub refine: RefineConfig,
     /// The DFC network (method `dfc` only).
     pub model: ModelConfig,
+    /// Multiway registration.
+    pub multiway: MultiwayConfig,
 }
 
 /// Downsampling settings.
@@ -279,6 +281,43 @@ impl Default for VerifyConfig {
     }
 }
 
+/// Multiway registration (`dfc multiway`): the stages after pairwise registration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MultiwayConfig {
+    /// A triangle of edges is consistent when composing two of them moves the third fragment's
+    /// points within this many inlier thresholds (RMS) of where the third edge puts them.
+    pub triangle_tolerance_taus: f64,
+    /// The line process's scale: an edge whose residual moves its overlap points by this many
+    /// inlier thresholds (RMS) gets weight 1/4.
+    pub line_process_taus: f64,
+    /// Edges whose line-process weight ends below this are pruned (`Open3D`'s
+    /// `edge_prune_threshold`).
+    pub prune_weight: f64,
+    /// Information matrices count the target points with a moved source point within this many
+    /// voxels (`Open3D` uses 1.5).
+    pub information_distance_voxels: f64,
+    /// Levenberg-Marquardt iterations per optimisation, at most.
+    pub max_iterations: usize,
+    /// The final refinement: every kept edge re-measured by ICP between the fragments
+    /// downsampled with this fraction of the voxel size, from the pose graph's relative pose,
+    /// then the graph optimised once more (0: no refinement).
+    pub refine_voxel_ratio: f64,
+}
+
+impl Default for MultiwayConfig {
+    fn default() -> Self {
+        Self {
+            triangle_tolerance_taus: 3.0,
+            line_process_taus: 1.0,
+            prune_weight: 0.25,
+            information_distance_voxels: 1.5,
+            max_iterations: 100,
+            refine_voxel_ratio: 0.5,
+        }
+    }
+}
+
 /// ICP refinement settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -510,6 +549,28 @@ impl Config {
             if v > max {
                 return Err(Error::Config(format!("`{name}` must be at most {max}, got {v}")));
             }
+        }
+        let m = &self.multiway;
+        positive("multiway.triangle_tolerance_taus", m.triangle_tolerance_taus)?;
+        positive("multiway.line_process_taus", m.line_process_taus)?;
+        positive("multiway.information_distance_voxels", m.information_distance_voxels)?;
+        if !(0.0..=1.0).contains(&m.prune_weight) {
+            return Err(Error::Config(format!(
+                "`multiway.prune_weight` must be in [0, 1], got {}",
+                m.prune_weight
+            )));
+        }
+        if !(0.0..=1.0).contains(&m.refine_voxel_ratio) {
+            return Err(Error::Config(format!(
+                "`multiway.refine_voxel_ratio` must be in [0, 1] (0: no refinement), got {}",
+                m.refine_voxel_ratio
+            )));
+        }
+        if m.max_iterations > 10_000 {
+            return Err(Error::Config(format!(
+                "`multiway.max_iterations` must be at most 10000, got {}",
+                m.max_iterations
+            )));
         }
         for (name, v) in [
             ("refine.tolerance_rad", self.refine.tolerance_rad),

@@ -160,6 +160,7 @@ struct Parts<'a> {
     voxel_size_m: f64,
     voxel_auto: bool,
     inlier_threshold_m: f64,
+    refine_unverified: bool,
 }
 
 fn ms(since: Instant) -> f64 {
@@ -347,11 +348,18 @@ impl Registrar {
     }
 
     /// Registers two described clouds (both described with the same voxel size): matching, then
-    /// as [`Self::register_prepared`], without copying either cloud.
+    /// as [`Self::register_prepared`], without copying either cloud. With `refine_unverified`
+    /// false, ICP runs only on verified results (multiway registration uses no other, and ICP
+    /// from a wrong pose is the slowest: it runs to its iteration limit).
     ///
     /// # Errors
     /// As [`Self::register_prepared`].
-    pub fn register_described(&self, source: &Described, target: &Described) -> Result<Registration> {
+    pub fn register_described(
+        &self,
+        source: &Described,
+        target: &Described,
+        refine_unverified: bool,
+    ) -> Result<Registration> {
         let t = Instant::now();
         let corr = self.match_described(source, target)?;
         let voxel = target.voxel_size_m;
@@ -370,6 +378,7 @@ impl Registrar {
             voxel_size_m: voxel,
             voxel_auto: false,
             inlier_threshold_m: self.inlier_threshold(voxel),
+            refine_unverified,
         };
         self.finish(&parts, corr, timings)
     }
@@ -397,6 +406,7 @@ impl Registrar {
             voxel_size_m,
             voxel_auto,
             inlier_threshold_m,
+            refine_unverified: true,
         };
         self.finish(&parts, correspondences, timings)
     }
@@ -426,7 +436,7 @@ impl Registrar {
         let mut icp_iterations = 0;
         let t = Instant::now();
         let (mut fitness, mut rmse_m) = overlap(&src.points, ti, &solver_t, tau);
-        if cfg.refine.enabled && outcome.result.is_some() {
+        if cfg.refine.enabled && outcome.result.is_some() && (outcome.verified || parts.refine_unverified) {
             let r = icp(
                 &src.points,
                 &tgt.points,

@@ -2,6 +2,7 @@
 //! defaults <- preset <- config file <- flags.
 
 mod eval;
+mod multiway;
 mod register;
 mod solve;
 mod synth;
@@ -26,6 +27,7 @@ pub fn run(cli: &Cli) -> Result<u8> {
     match &cli.command {
         Command::Register(args) => register::run(cli, args),
         Command::Eval(args) => eval::run(cli, args),
+        Command::Multiway(args) => multiway::run(cli, args),
         Command::Solve(args) => solve::run(cli, args),
         Command::Synth(args) => synth::run(cli, args),
         Command::Config(args) => {

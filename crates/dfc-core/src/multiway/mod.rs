@@ -10,13 +10,13 @@
 //!    is no privileged "odometry" edge (a wrong consecutive pair is as likely as a wrong loop
 //!    closure, and a trusted wrong edge cannot be pruned later). Then cycle consistency: for every
 //!    triangle of edges, the composed transform must bring the third fragment's points back to
-//!    within [`MultiwayParams::triangle_tolerance_taus`] inlier thresholds (RMS); the edge that
+//!    within [`crate::config::MultiwayConfig::triangle_tolerance_taus`] inlier thresholds (RMS); the edge that
 //!    most triangles contradict, and fewer confirm, is dropped, one at a time, until no edge is
 //!    contradicted by more triangles than confirm it.
 //! 4. Initial poses from the maximum spanning tree of the remaining edges (weight: inlier
 //!    correspondences), rooted at the first fragment.
 //! 5. The robust pose graph ([`pose_graph::optimize`], line process on every edge), the edges
-//!    whose weight falls below [`MultiwayParams::prune_weight`] removed, and a second optimisation
+//!    whose weight falls below [`crate::config::MultiwayConfig::prune_weight`] removed, and a second optimisation
 //!    on the rest.
 //!
 //! Fragments that no trusted edge connects to the first one are reported unregistered.
@@ -31,41 +31,12 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::cloud::PointCloud;
+use crate::config::MultiwayConfig;
 use crate::error::{Error, Result};
-use crate::geometry::Transform;
+use crate::geometry::{PointIndex, Transform, estimate_normals, voxel_down};
 use crate::pipeline::{Described, Registrar};
+use crate::refine::icp;
 use pose_graph::{Edge, information_matrix, optimize};
-
-/// Settings of the multiway stages after pairwise registration.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct MultiwayParams {
-    /// A triangle of edges is consistent when composing two of them moves the third fragment's
-    /// points within this many inlier thresholds (RMS) of where the third edge puts them.
-    pub triangle_tolerance_taus: f64,
-    /// The line process's scale: an edge whose residual moves its overlap points by this many
-    /// inlier thresholds (RMS) gets weight 1/4.
-    pub line_process_taus: f64,
-    /// Edges whose line-process weight ends below this are pruned (`Open3D`'s
-    /// `edge_prune_threshold`).
-    pub prune_weight: f64,
-    /// Information matrices count the target points with a moved source point within this many
-    /// voxels (`Open3D` uses 1.5).
-    pub information_distance_voxels: f64,
-    /// Levenberg-Marquardt iterations per optimisation, at most.
-    pub max_iterations: usize,
-}
-
-impl Default for MultiwayParams {
-    fn default() -> Self {
-        Self {
-            triangle_tolerance_taus: 3.0,
-            line_process_taus: 1.0,
-            prune_weight: 0.25,
-            information_distance_voxels: 1.5,
-            max_iterations: 100,
-        }
-    }
-}
 
 /// What became of a pair.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -113,6 +84,8 @@ pub struct MultiwayTimings {
     pub pairwise_ms: f64,
     /// Edge selection and the pose graph.
     pub graph_ms: f64,
+    /// The final refinement (its ICP and its optimisation).
+    pub refine_ms: f64,
     /// Everything.
     pub total_ms: f64,
 }
@@ -284,8 +257,72 @@ fn spanning_tree_poses(n: usize, edges: &[usize], reports: &[EdgeReport]) -> Vec
     poses
 }
 
-/// Registers `clouds` (at least two) into the frame of the first; `names` label them in errors.
-/// `progress(done, total)` is called as pairs finish.
+/// The final refinement (step 6 of the module doc): returns the optimiser's iterations.
+#[allow(clippy::too_many_arguments)]
+fn refine_edges(
+    registrar: &Registrar,
+    clouds: &[PointCloud],
+    fine_voxel_m: f64,
+    params: &MultiwayConfig,
+    kept: &[usize],
+    reports: &[EdgeReport],
+    tau: f64,
+    poses: &mut [Transform],
+) -> Result<usize> {
+    let cfg = registrar.config();
+    let f = &cfg.features;
+    let mut used = vec![false; clouds.len()];
+    for &k in kept {
+        used[reports[k].target] = true;
+        used[reports[k].source] = true;
+    }
+    let fine: Vec<Option<(PointCloud, PointIndex)>> = clouds
+        .par_iter()
+        .zip(&used)
+        .map(|(c, &u)| {
+            if !u {
+                return Ok(None);
+            }
+            let mut d = voxel_down(c, fine_voxel_m)?;
+            let index = PointIndex::new(&d.points)?;
+            d.normals = Some(estimate_normals(
+                &d.points,
+                &index,
+                f.normal_radius_voxels * fine_voxel_m,
+                f.normal_max_neighbors,
+                f.normal_orientation,
+            ));
+            Ok(Some((d, index)))
+        })
+        .collect::<Result<_>>()?;
+    let icp_params = cfg.refine.params(fine_voxel_m);
+    let edges: Vec<Edge> = kept
+        .par_iter()
+        .map(|&k| {
+            let (i, j) = (reports[k].target, reports[k].source);
+            let (Some((tgt, ti)), Some((src, si))) = (&fine[i], &fine[j]) else {
+                unreachable!("both fragments of a kept edge are refined")
+            };
+            let initial = poses[i].inverse() * poses[j];
+            let r = icp(&src.points, &tgt.points, tgt.normals.as_deref(), ti, &initial, &icp_params);
+            let information = information_matrix(
+                si,
+                &tgt.points,
+                &r.target_from_source,
+                params.information_distance_voxels * fine_voxel_m,
+            );
+            Edge { target: i, source: j, target_from_source: r.target_from_source, information }
+        })
+        .collect();
+    let mean_points = edges.iter().map(|e| e.information[5][5]).sum::<f64>() / edges.len() as f64;
+    let mu = (params.line_process_taus * tau).powi(2) * mean_points;
+    Ok(optimize(poses, &edges, 0, mu, params.max_iterations).iterations)
+}
+
+/// Registers `clouds` (at least two) into the frame of the first, with the registrar's settings
+/// (its `multiway` section for the stages after the pairs); `names` label them in errors.
+/// `progress(done, total)` is called as pairs finish. The two halves: [`register_pairs`], then
+/// [`build_map`].
 ///
 /// # Errors
 /// [`Error::InvalidInput`] for fewer than two clouds or a cloud the pipeline refuses (named);
@@ -294,9 +331,45 @@ pub fn register_multiway(
     registrar: &Registrar,
     clouds: &[PointCloud],
     names: &[String],
-    params: &MultiwayParams,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Multiway> {
+    let t0 = Instant::now();
+    let pairs = register_pairs(registrar, clouds, names, progress)?;
+    let mut m = build_map(registrar, clouds, &pairs)?;
+    m.timings.describe_ms = pairs.describe_ms;
+    m.timings.pairwise_ms = pairs.pairwise_ms;
+    m.timings.total_ms = ms(t0);
+    Ok(m)
+}
+
+/// Every fragment described once and every pair registered: the input of [`build_map`].
+#[derive(Debug)]
+pub struct Pairs {
+    /// The fragments, described with one voxel size.
+    pub described: Vec<Described>,
+    /// Every pair `(target, source)` with `target < source`, as registered (status
+    /// `Unverified` or, for verified pairs, not yet decided).
+    pub edges: Vec<EdgeReport>,
+    /// The voxel size, metres.
+    pub voxel_size_m: f64,
+    /// The inlier threshold, metres.
+    pub inlier_threshold_m: f64,
+    /// Time describing the fragments, milliseconds.
+    pub describe_ms: f64,
+    /// Time registering the pairs, milliseconds.
+    pub pairwise_ms: f64,
+}
+
+/// Steps 1 and 2 of the module doc: every fragment described, every pair registered.
+///
+/// # Errors
+/// As [`register_multiway`].
+pub fn register_pairs(
+    registrar: &Registrar,
+    clouds: &[PointCloud],
+    names: &[String],
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Pairs> {
     let t0 = Instant::now();
     let n = clouds.len();
     if n < 2 {
@@ -305,7 +378,6 @@ pub fn register_multiway(
     let label = |k: usize| names.get(k).cloned().unwrap_or_else(|| format!("fragment {k}"));
     let largest = clouds.iter().max_by_key(|c| c.len()).expect("n >= 2");
     let (voxel, _) = registrar.voxel_size(largest, largest)?;
-    let tau = registrar.inlier_threshold(voxel);
     let described: Vec<Described> = clouds
         .par_iter()
         .enumerate()
@@ -316,32 +388,45 @@ pub fn register_multiway(
     let t = Instant::now();
     let pairs: Vec<(usize, usize)> = (0..n).flat_map(|i| (i + 1..n).map(move |j| (i, j))).collect();
     let done = AtomicUsize::new(0);
-    let registrations: Vec<_> = pairs
+    let edges: Vec<EdgeReport> = pairs
         .par_iter()
         .map(|&(i, j)| {
-            let r = registrar.register_described(&described[j], &described[i]);
+            let r = registrar.register_described(&described[j], &described[i], false);
             progress(done.fetch_add(1, Ordering::Relaxed) + 1, pairs.len());
-            r
+            r.map(|r| EdgeReport {
+                target: i,
+                source: j,
+                target_from_source: r.target_from_source,
+                verified: r.verified,
+                reason: r.reason,
+                num_inliers: r.num_inliers,
+                fitness: r.fitness,
+                status: if r.verified { EdgeStatus::Inconsistent } else { EdgeStatus::Unverified },
+                weight: None,
+            })
         })
         .collect::<Result<_>>()?;
-    let pairwise_ms = ms(t);
+    Ok(Pairs {
+        described,
+        edges,
+        voxel_size_m: voxel,
+        inlier_threshold_m: registrar.inlier_threshold(voxel),
+        describe_ms,
+        pairwise_ms: ms(t),
+    })
+}
 
+/// Steps 3 to 6 of the module doc, from registered pairs: the edges to trust, the pose graph and
+/// the final refinement. `clouds` are the fragments as [`register_pairs`] received them.
+///
+/// # Errors
+/// [`Error::InvalidInput`] if the refinement cannot downsample a fragment.
+pub fn build_map(registrar: &Registrar, clouds: &[PointCloud], pairs: &Pairs) -> Result<Multiway> {
     let t = Instant::now();
-    let mut reports: Vec<EdgeReport> = pairs
-        .iter()
-        .zip(&registrations)
-        .map(|(&(i, j), r)| EdgeReport {
-            target: i,
-            source: j,
-            target_from_source: r.target_from_source,
-            verified: r.verified,
-            reason: r.reason.clone(),
-            num_inliers: r.num_inliers,
-            fitness: r.fitness,
-            status: if r.verified { EdgeStatus::Inconsistent } else { EdgeStatus::Unverified },
-            weight: None,
-        })
-        .collect();
+    let params = &registrar.config().multiway;
+    let n = clouds.len();
+    let (described, voxel, tau) = (&pairs.described, pairs.voxel_size_m, pairs.inlier_threshold_m);
+    let mut reports = pairs.edges.clone();
     let samples: Vec<_> = described.iter().map(|d| sample(&d.cloud.points, 500)).collect();
     let verified: Vec<usize> = (0..reports.len()).filter(|&k| reports[k].verified).collect();
     let mut trusted = consistent_edges(&verified, &reports, &samples, params.triangle_tolerance_taus * tau);
@@ -399,6 +484,14 @@ pub fn register_multiway(
             reports[*k].status = EdgeStatus::Pruned;
         }
     }
+    let graph_ms = ms(t);
+    let t = Instant::now();
+    if params.refine_voxel_ratio > 0.0 && !in_graph.is_empty() {
+        let fine = voxel * params.refine_voxel_ratio;
+        graph_iterations +=
+            refine_edges(registrar, clouds, fine, params, &in_graph, &reports, tau, &mut poses)?;
+    }
+    let refine_ms = ms(t);
     let registered =
         reachable(n, &in_graph.iter().map(|&k| (reports[k].target, reports[k].source)).collect::<Vec<_>>());
     for (p, &ok) in poses.iter_mut().zip(&registered) {
@@ -406,7 +499,6 @@ pub fn register_multiway(
             *p = Transform::IDENTITY;
         }
     }
-    let graph_ms = ms(t);
     Ok(Multiway {
         world_from_fragment: poses,
         registered,
@@ -414,6 +506,6 @@ pub fn register_multiway(
         voxel_size_m: voxel,
         inlier_threshold_m: tau,
         graph_iterations,
-        timings: MultiwayTimings { describe_ms, pairwise_ms, graph_ms, total_ms: ms(t0) },
+        timings: MultiwayTimings { graph_ms, refine_ms, ..MultiwayTimings::default() },
     })
 }

@@ -1,0 +1,198 @@
+//! `dfc multiway CLOUD...`.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use dfc_core::io::sequence::{FragmentSpec, format_sequence_tsv, read_sequence_tsv};
+use dfc_core::metrics::trajectory_error;
+use dfc_core::multiway::{EdgeStatus, register_multiway};
+use dfc_core::{PointCloud, Registrar};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use rayon::prelude::*;
+use serde_json::json;
+
+use crate::cli::{Cli, MultiwayArgs};
+use crate::output::matrix_json;
+
+fn stem(path: &Path) -> String {
+    path.file_stem().map_or_else(|| path.display().to_string(), |s| s.to_string_lossy().into_owned())
+}
+
+/// Runs the command.
+pub fn run(cli: &Cli, args: &MultiwayArgs) -> Result<u8> {
+    let mut config = super::build_config(cli, &args.pipeline)?;
+    if let Some(m) = &args.method {
+        config.solver.method = super::parse_method(m)?;
+    }
+    let gt = args.gt.as_deref().map(read_sequence_tsv).transpose()?;
+    let (paths, names): (Vec<PathBuf>, Vec<String>) = match (&gt, args.clouds.is_empty()) {
+        (Some(seq), true) => {
+            (seq.iter().map(|f| f.cloud.clone()).collect(), seq.iter().map(|f| f.name.clone()).collect())
+        }
+        (None, true) => bail!("give the fragments (two or more clouds), or a sequence with --gt"),
+        (_, false) => (args.clouds.clone(), args.clouds.iter().map(|p| stem(p)).collect()),
+    };
+    if paths.len() < 2 {
+        bail!("multiway registration needs at least two clouds, got {}", paths.len());
+    }
+    if let Some(seq) = &gt
+        && seq.len() != paths.len()
+    {
+        bail!(
+            "the ground-truth sequence {} has {} fragments, but {} clouds were given",
+            args.gt.as_deref().unwrap_or(Path::new("")).display(),
+            seq.len(),
+            paths.len()
+        );
+    }
+    let registrar = Registrar::new(config)?;
+    let t = Instant::now();
+    let clouds: Vec<PointCloud> = paths
+        .par_iter()
+        .map(|p| {
+            dfc_core::io::read_cloud(p).with_context(|| format!("cannot read the fragment {}", p.display()))
+        })
+        .collect::<Result<_>>()?;
+    let load_ms = t.elapsed().as_secs_f64() * 1e3;
+
+    let pairs = paths.len() * (paths.len() - 1) / 2;
+    let bar = ProgressBar::new(pairs as u64);
+    if cli.json {
+        bar.set_draw_target(ProgressDrawTarget::hidden());
+    }
+    bar.set_style(
+        ProgressStyle::with_template("dfc multiway [{bar:30}] {pos}/{len} pairs, {elapsed} (eta {eta})")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    let m = register_multiway(&registrar, &clouds, &names, &|done, _| {
+        bar.set_position(done as u64);
+    })?;
+    bar.finish_and_clear();
+
+    let fragments: Vec<FragmentSpec> = paths
+        .iter()
+        .zip(&names)
+        .zip(&m.world_from_fragment)
+        .map(|((p, n), t)| FragmentSpec { name: n.clone(), cloud: p.clone(), world_from_fragment: *t })
+        .collect();
+    if let Some(out) = &args.poses_out {
+        let base = out.parent().filter(|b| !b.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        let base = std::fs::canonicalize(base).unwrap_or_else(|_| base.to_path_buf());
+        let absolute: Vec<FragmentSpec> = fragments
+            .iter()
+            .map(|f| FragmentSpec {
+                cloud: std::fs::canonicalize(&f.cloud).unwrap_or_else(|_| f.cloud.clone()),
+                ..f.clone()
+            })
+            .collect();
+        std::fs::write(out, format_sequence_tsv(&absolute, &base))
+            .with_context(|| format!("cannot write the poses to {}", out.display()))?;
+    }
+    if let Some(out) = &args.map_out {
+        let points: Vec<_> = clouds
+            .iter()
+            .zip(&m.world_from_fragment)
+            .zip(&m.registered)
+            .filter(|(_, ok)| **ok)
+            .flat_map(|((c, t), _)| c.points.iter().map(|p| t.apply(*p)))
+            .collect();
+        let map = dfc_core::geometry::voxel_down(&PointCloud::new(points), m.voxel_size_m)?;
+        dfc_core::io::write_ply(out, &map)?;
+    }
+
+    let error = gt.as_ref().and_then(|seq| {
+        let truth: Vec<_> = seq.iter().map(|f| f.world_from_fragment).collect();
+        trajectory_error(&m.world_from_fragment, &truth)
+    });
+    let count = |s: EdgeStatus| m.edges.iter().filter(|e| e.status == s).count();
+    let unregistered: Vec<&str> =
+        names.iter().zip(&m.registered).filter(|(_, ok)| !**ok).map(|(n, _)| n.as_str()).collect();
+    if cli.json {
+        let round = |v: f64| (v * 1000.0).round() / 1000.0;
+        let frags: Vec<_> = fragments
+            .iter()
+            .zip(&m.registered)
+            .map(|(f, ok)| {
+                json!({"name": f.name, "cloud": f.cloud.display().to_string(), "registered": ok,
+                       "world_from_fragment": matrix_json(&f.world_from_fragment)})
+            })
+            .collect();
+        let edges: Vec<_> = m
+            .edges
+            .iter()
+            .map(|e| {
+                json!({"target": names[e.target], "source": names[e.source], "verified": e.verified,
+                       "reason": e.reason, "num_inliers": e.num_inliers, "fitness": e.fitness,
+                       "status": e.status, "weight": e.weight,
+                       "target_from_source": matrix_json(&e.target_from_source)})
+            })
+            .collect();
+        let mut out = json!({
+            "type": "multiway",
+            "fragments": frags,
+            "edges": edges,
+            "pairs": m.edges.len(),
+            "verified": m.edges.iter().filter(|e| e.verified).count(),
+            "inconsistent": count(EdgeStatus::Inconsistent),
+            "pruned": count(EdgeStatus::Pruned),
+            "kept": count(EdgeStatus::Kept),
+            "unregistered": unregistered,
+            "voxel_size_m": m.voxel_size_m,
+            "inlier_threshold_m": m.inlier_threshold_m,
+            "graph_iterations": m.graph_iterations,
+            "timings_ms": {
+                "load": round(load_ms),
+                "describe": round(m.timings.describe_ms),
+                "pairwise": round(m.timings.pairwise_ms),
+                "graph": round(m.timings.graph_ms),
+                "refine": round(m.timings.refine_ms),
+                "total": round(m.timings.total_ms),
+            },
+        });
+        if let Some(e) = error {
+            out["gt"] = json!({"ate_m": e.ate_m, "ate_cm": 100.0 * e.ate_m,
+                               "rotation_rmse_deg": e.rotation_rmse_deg, "rotation_max_deg": e.rotation_max_deg});
+        }
+        println!("{out}");
+    } else {
+        println!("world_from_fragment per fragment (translation, metres):");
+        for (f, ok) in fragments.iter().zip(&m.registered) {
+            let t = f.world_from_fragment.translation;
+            let state = if *ok { "" } else { "  NOT registered" };
+            println!("  {:<24} {:>9.4} {:>9.4} {:>9.4}{state}", f.name, t[0], t[1], t[2]);
+        }
+        println!(
+            "{} pairs: {} verified, {} dropped as inconsistent, {} pruned by the pose graph, {} kept; voxel {} m, tau {} m",
+            m.edges.len(),
+            m.edges.iter().filter(|e| e.verified).count(),
+            count(EdgeStatus::Inconsistent),
+            count(EdgeStatus::Pruned),
+            count(EdgeStatus::Kept),
+            m.voxel_size_m,
+            m.inlier_threshold_m
+        );
+        println!(
+            "time {:.0} ms (load {:.0}, describe {:.0}, pairwise {:.0}, pose graph {:.1}, refine {:.0})",
+            m.timings.total_ms + load_ms,
+            load_ms,
+            m.timings.describe_ms,
+            m.timings.pairwise_ms,
+            m.timings.graph_ms,
+            m.timings.refine_ms
+        );
+        if let Some(e) = error {
+            println!(
+                "against ground truth: ATE {:.2} cm, rotation RMSE {:.3} deg (max {:.3})",
+                100.0 * e.ate_m,
+                e.rotation_rmse_deg,
+                e.rotation_max_deg
+            );
+        }
+        if !unregistered.is_empty() {
+            eprintln!("dfc: not connected to {} by trusted pairs: {}", names[0], unregistered.join(", "));
+        }
+    }
+    Ok(u8::from(!unregistered.is_empty()))
+}
