@@ -160,7 +160,18 @@ struct Parts<'a> {
     voxel_size_m: f64,
     voxel_auto: bool,
     inlier_threshold_m: f64,
-    refine_unverified: bool,
+    icp: IcpWhen,
+}
+
+/// When [`Registrar::register_described`] runs ICP (if `refine.enabled`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum IcpWhen {
+    /// On every result (as [`Registrar::register`]).
+    Always,
+    /// On verified results only.
+    Verified,
+    /// Never: the solver's pose is the answer.
+    Never,
 }
 
 fn ms(since: Instant) -> f64 {
@@ -348,9 +359,9 @@ impl Registrar {
     }
 
     /// Registers two described clouds (both described with the same voxel size): matching, then
-    /// as [`Self::register_prepared`], without copying either cloud. With `refine_unverified`
-    /// false, ICP runs only on verified results (multiway registration uses no other, and ICP
-    /// from a wrong pose is the slowest: it runs to its iteration limit).
+    /// as [`Self::register_prepared`], without copying either cloud; `icp` says when ICP runs
+    /// (multiway registration skips it: it refines the edges it keeps itself, and ICP from a wrong
+    /// pose is the slowest, running to its iteration limit).
     ///
     /// # Errors
     /// As [`Self::register_prepared`].
@@ -358,7 +369,7 @@ impl Registrar {
         &self,
         source: &Described,
         target: &Described,
-        refine_unverified: bool,
+        icp: IcpWhen,
     ) -> Result<Registration> {
         let t = Instant::now();
         let corr = self.match_described(source, target)?;
@@ -378,7 +389,7 @@ impl Registrar {
             voxel_size_m: voxel,
             voxel_auto: false,
             inlier_threshold_m: self.inlier_threshold(voxel),
-            refine_unverified,
+            icp,
         };
         self.finish(&parts, corr, timings)
     }
@@ -406,7 +417,7 @@ impl Registrar {
             voxel_size_m,
             voxel_auto,
             inlier_threshold_m,
-            refine_unverified: true,
+            icp: IcpWhen::Always,
         };
         self.finish(&parts, correspondences, timings)
     }
@@ -436,7 +447,12 @@ impl Registrar {
         let mut icp_iterations = 0;
         let t = Instant::now();
         let (mut fitness, mut rmse_m) = overlap(&src.points, ti, &solver_t, tau);
-        if cfg.refine.enabled && outcome.result.is_some() && (outcome.verified || parts.refine_unverified) {
+        let wanted = match parts.icp {
+            IcpWhen::Always => true,
+            IcpWhen::Verified => outcome.verified,
+            IcpWhen::Never => false,
+        };
+        if cfg.refine.enabled && outcome.result.is_some() && wanted {
             let r = icp(
                 &src.points,
                 &tgt.points,

@@ -5,7 +5,8 @@
 //!
 //! 1. Every fragment is described once ([`Registrar::describe`]: downsampling, normals, FPFH),
 //!    all with one voxel size.
-//! 2. Every pair is registered ([`Registrar::register_described`]), in parallel across pairs.
+//! 2. Every pair is registered ([`Registrar::register_described`], the solver's pose without
+//!    ICP: step 6 refines the edges that are kept), in parallel across pairs.
 //! 3. **Which edges to trust.** Only pairs that pass dfc's own verification become edges; there
 //!    is no privileged "odometry" edge (a wrong consecutive pair is as likely as a wrong loop
 //!    closure, and a trusted wrong edge cannot be pruned later). Then cycle consistency: for every
@@ -34,7 +35,7 @@ use crate::cloud::PointCloud;
 use crate::config::MultiwayConfig;
 use crate::error::{Error, Result};
 use crate::geometry::{PointIndex, Transform, estimate_normals, voxel_down};
-use crate::pipeline::{Described, Registrar};
+use crate::pipeline::{Described, IcpWhen, Registrar};
 use crate::refine::icp;
 use pose_graph::{Edge, information_matrix, optimize};
 
@@ -257,6 +258,9 @@ fn spanning_tree_poses(n: usize, edges: &[usize], reports: &[EdgeReport]) -> Vec
     poses
 }
 
+/// Source points the final refinement's ICP moves, at most.
+const REFINE_SOURCE_POINTS: usize = 10_000;
+
 /// The final refinement (step 6 of the module doc): returns the optimiser's iterations.
 #[allow(clippy::too_many_arguments)]
 fn refine_edges(
@@ -304,7 +308,10 @@ fn refine_edges(
                 unreachable!("both fragments of a kept edge are refined")
             };
             let initial = poses[i].inverse() * poses[j];
-            let r = icp(&src.points, &tgt.points, tgt.normals.as_deref(), ti, &initial, &icp_params);
+            // Point-to-plane ICP needs the target's density, not the source's: an evenly strided
+            // subset of the source keeps its cost bounded on dense fragments.
+            let moving = sample(&src.points, REFINE_SOURCE_POINTS);
+            let r = icp(&moving, &tgt.points, tgt.normals.as_deref(), ti, &initial, &icp_params);
             let information = information_matrix(
                 si,
                 &tgt.points,
@@ -391,7 +398,7 @@ pub fn register_pairs(
     let edges: Vec<EdgeReport> = pairs
         .par_iter()
         .map(|&(i, j)| {
-            let r = registrar.register_described(&described[j], &described[i], false);
+            let r = registrar.register_described(&described[j], &described[i], IcpWhen::Never);
             progress(done.fetch_add(1, Ordering::Relaxed) + 1, pairs.len());
             r.map(|r| EdgeReport {
                 target: i,
