@@ -141,10 +141,10 @@ pub fn with_python_onnxruntime(py: Python<'_>, mut config: Config) -> Config {
             locations.try_iter()?.next().transpose()?.map_or(Ok(String::new()), |x| x.extract())?;
         Ok((!first.is_empty()).then(|| std::path::PathBuf::from(first).join("capi")))
     })();
-    if let Ok(Some(dir)) = found {
-        if dir.is_dir() {
-            config.model.onnxruntime_path = Some(dir);
-        }
+    if let Ok(Some(dir)) = found
+        && dir.is_dir()
+    {
+        config.model.onnxruntime_path = Some(dir);
     }
     config
 }
@@ -180,8 +180,8 @@ pub fn build_config(
     Ok(c)
 }
 
-/// The whole pipeline configuration (sections preprocess, features, matching, solver, verify,
-/// refine; every field documented in dfc-core's config.rs). Immutable: change a copy of
+/// The whole pipeline configuration (sections preprocess, features, matching, model, solver,
+/// verify, refine, multiway; every field documented in dfc-core's config.rs). Immutable: change a copy of
 /// `to_dict()` and build a new one with `Config.from_dict`.
 #[pyclass(module = "dfc", name = "Config", frozen, eq, from_py_object)]
 #[derive(Debug, Clone, PartialEq)]

@@ -6,7 +6,8 @@
 //! Every function follows the same shape (tokenizers' pattern): while the GIL is held, the
 //! arguments are checked and copied into owned Rust values ([`convert`]); the work then runs in
 //! `py.detach(|| ...)`, so other Python threads keep running (and several registrations can run
-//! at once); the result is turned into numpy arrays or a [`registration::PyRegistration`].
+//! at once); the result is turned into numpy arrays, a [`registration::PyRegistration`] or a
+//! [`multiway::PyMultiway`].
 //! Errors map to Python exceptions as [`error`] documents.
 
 #![allow(
@@ -21,6 +22,7 @@
 mod config;
 mod convert;
 mod error;
+mod multiway;
 mod registration;
 mod stages;
 
@@ -35,6 +37,7 @@ use pyo3::prelude::*;
 use crate::config::{PyConfig, apply_model, build_config, with_python_onnxruntime};
 use crate::convert::{points_arg, points_out, positive};
 use crate::error::{Context, DfcError, to_py};
+use crate::multiway::{PyMultiway, register_multiway_clouds};
 use crate::registration::PyRegistration;
 
 /// A configured, reusable registration pipeline. Immutable and safe to share between threads:
@@ -125,6 +128,19 @@ impl PyRegistrar {
         register_corr(py, &self.inner, source_points, target_points, inlier_threshold_m)
     }
 
+    /// Registers the fragments `clouds` (two or more (N, 3) float arrays) into the frame of the
+    /// first (the config's `multiway` section for the stages after the pairs); `names` label
+    /// them. Returns a Multiway; the GIL is released meanwhile.
+    #[pyo3(signature = (clouds, *, names=None))]
+    fn register_multiway(
+        &self,
+        py: Python<'_>,
+        clouds: &Bound<'_, PyAny>,
+        names: Option<Vec<String>>,
+    ) -> PyResult<PyMultiway> {
+        register_multiway_clouds(py, &self.inner, clouds, names)
+    }
+
     fn __repr__(&self) -> String {
         let c = self.inner.config();
         format!(
@@ -192,6 +208,32 @@ fn register_correspondences(
     register_corr(py, &registrar, source_points, target_points, inlier_threshold_m)
 }
 
+/// Registers the fragments `clouds` (a sequence of two or more (N, 3) float arrays, scans of one
+/// scene) into the frame of the first: returns a Multiway with `world_from_fragment` per
+/// fragment, which fragments registered, and what became of every pair. Every pair is
+/// registered, the pairs that verify and agree around triangles become the edges of a robust
+/// pose graph. `names` label the fragments (in errors and `to_dict()`); the other options are
+/// those of `register`. The GIL is released meanwhile.
+#[pyfunction]
+#[pyo3(signature = (clouds, *, names=None, preset=None, voxel_size_m=None, method=None, refine=true, seed=0, model=None))]
+fn register_multiway(
+    py: Python<'_>,
+    clouds: &Bound<'_, PyAny>,
+    names: Option<Vec<String>>,
+    preset: Option<&str>,
+    voxel_size_m: Option<f64>,
+    method: Option<&str>,
+    refine: bool,
+    seed: u64,
+    model: Option<&Bound<'_, PyAny>>,
+) -> PyResult<PyMultiway> {
+    let mut config = build_config(preset, voxel_size_m, None, method, refine, seed)?;
+    apply_model(&mut config, model, method)?;
+    let config = with_python_onnxruntime(py, config);
+    let registrar = Registrar::new(config).map_err(|e| to_py(e, Context::Data))?;
+    register_multiway_clouds(py, &registrar, clouds, names)
+}
+
 /// Reads a PLY file (ascii or binary; float or double x/y/z) as an (N, 3) float32 array.
 /// Raises OSError for a file that cannot be read or is not a valid point cloud.
 #[pyfunction]
@@ -247,8 +289,10 @@ fn _dfc(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyConfig>()?;
     m.add_class::<PyRegistrar>()?;
     m.add_class::<PyRegistration>()?;
+    m.add_class::<PyMultiway>()?;
     m.add_function(wrap_pyfunction!(register, m)?)?;
     m.add_function(wrap_pyfunction!(register_correspondences, m)?)?;
+    m.add_function(wrap_pyfunction!(register_multiway, m)?)?;
     m.add_function(wrap_pyfunction!(read_ply, m)?)?;
     m.add_function(wrap_pyfunction!(read_cloud, m)?)?;
     m.add_function(wrap_pyfunction!(write_ply, m)?)?;

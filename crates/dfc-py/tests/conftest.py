@@ -1,9 +1,12 @@
-"""Shared fixtures: the demo pair shipped in the repository, and the pose-error metric."""
+"""Shared fixtures: the demo pair shipped in the repository, the pose-error metric, and where the
+CLI is."""
 
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 import pytest
@@ -22,6 +25,18 @@ def pose_error(estimate: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
     re = math.degrees(math.acos(min(1.0, max(-1.0, cos))))
     te = float(np.linalg.norm(estimate[:3, 3] - truth[:3, 3]))
     return re, te
+
+
+def dfc_cli() -> Optional[Path]:
+    """The dfc CLI: $DFC_CLI, else target/release/dfc or target/debug/dfc if built, else None."""
+    env = os.environ.get("DFC_CLI")
+    if env:
+        return Path(env)
+    for profile in ("release", "debug"):
+        exe = REPO / "target" / profile / "dfc"
+        if exe.exists():
+            return exe
+    return None
 
 
 @pytest.fixture(scope="session")

@@ -3,16 +3,13 @@
 from __future__ import annotations
 
 import json
-import os
 import subprocess
-from pathlib import Path
-from typing import Optional
 
 import numpy as np
 import pytest
 
 import dfc
-from conftest import REPO, SOURCE_PLY, TARGET_PLY, pose_error
+from conftest import REPO, SOURCE_PLY, TARGET_PLY, dfc_cli, pose_error
 
 
 def test_defaults_register_the_demo_pair_within_thresholds(source, target, gt):
@@ -131,17 +128,6 @@ def test_swapping_source_and_target_inverts(source, target, indoor):
     np.testing.assert_allclose(back.target_from_source @ indoor.target_from_source, np.eye(4), atol=2e-2)
 
 
-def _cli() -> Optional[Path]:
-    env = os.environ.get("DFC_CLI")
-    if env:
-        return Path(env)
-    for profile in ("release", "debug"):
-        exe = REPO / "target" / profile / "dfc"
-        if exe.exists():
-            return exe
-    return None
-
-
 @pytest.mark.parametrize(
     "flags, kwargs",
     [
@@ -152,7 +138,7 @@ def _cli() -> Optional[Path]:
     ],
 )
 def test_equals_the_cli(source, target, flags, kwargs):
-    exe = _cli()
+    exe = dfc_cli()
     if exe is None or not exe.exists():
         pytest.skip("the dfc CLI is not built: run `cargo build --release -p dfc-cli` or set DFC_CLI")
     # The CLI and the wheel share one default method (sc2).

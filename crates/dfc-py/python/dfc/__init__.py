@@ -9,6 +9,9 @@ Two scans of the same place in (``(N, 3)`` float arrays), the rigid transform
     result = dfc.register(source, target, preset="indoor")
     print(result.target_from_source, result.verified)
 
+Many fragments of one scene in, one ``world_from_fragment`` per fragment out (the first
+fragment's frame is the world): ``dfc.register_multiway([cloud0, cloud1, ...], preset="indoor")``.
+
 Every call releases the GIL while it works. Bad arrays and options raise ``ValueError``, file
 problems ``OSError``, other failures ``dfc.DfcError``.
 """
@@ -16,6 +19,7 @@ problems ``OSError``, other failures ``dfc.DfcError``.
 from dfc._dfc import (
     Config,
     DfcError,
+    Multiway,
     Registrar,
     Registration,
     __version__,
@@ -26,6 +30,7 @@ from dfc._dfc import (
     read_ply,
     register,
     register_correspondences,
+    register_multiway,
     voxel_down,
     write_ply,
 )
@@ -33,6 +38,7 @@ from dfc._dfc import (
 __all__ = [
     "Config",
     "DfcError",
+    "Multiway",
     "Registrar",
     "Registration",
     "__version__",
@@ -43,6 +49,7 @@ __all__ = [
     "read_ply",
     "register",
     "register_correspondences",
+    "register_multiway",
     "voxel_down",
     "write_ply",
 ]

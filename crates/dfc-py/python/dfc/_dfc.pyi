@@ -1,7 +1,7 @@
 """Type stubs of the compiled module ``dfc._dfc`` (re-exported by ``dfc``)."""
 
 import os
-from typing import Any, Literal, Optional, Sequence, Union, final
+from typing import Any, Literal, Optional, Sequence, TypedDict, Union, final
 
 import numpy as np
 import numpy.typing as npt
@@ -18,8 +18,10 @@ __all__ = [
     "Config",
     "Registrar",
     "Registration",
+    "Multiway",
     "register",
     "register_correspondences",
+    "register_multiway",
     "read_ply",
     "read_cloud",
     "write_ply",
@@ -36,7 +38,7 @@ class DfcError(Exception):
 
 @final
 class Config:
-    """The whole pipeline configuration (sections preprocess, features, matching, solver, verify, refine)."""
+    """The whole pipeline configuration (sections preprocess, features, matching, model, solver, verify, refine, multiway)."""
 
     def __new__(
         cls,
@@ -125,6 +127,47 @@ class Registration:
     def __eq__(self, value: object, /) -> bool: ...
     def __reduce__(self) -> tuple[Any, tuple[dict[str, Any]]]: ...
 
+_EdgeStatus = Literal["unverified", "inconsistent", "pruned", "kept"]
+
+class _Edge(TypedDict):
+    target: int
+    source: int
+    verified: bool
+    reason: Optional[str]
+    num_inliers: int
+    fitness: float
+    status: _EdgeStatus
+    weight: Optional[float]
+    target_from_source: npt.NDArray[np.float64]
+
+@final
+class Multiway:
+    """The result of a multiway registration: ``world_from_fragment`` per fragment, the first fragment's frame the world."""
+
+    @property
+    def world_from_fragment(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def registered(self) -> list[bool]: ...
+    @property
+    def guessed(self) -> list[bool]: ...
+    @property
+    def names(self) -> list[str]: ...
+    @property
+    def edges(self) -> list[_Edge]: ...
+    @property
+    def voxel_size_m(self) -> float: ...
+    @property
+    def inlier_threshold_m(self) -> float: ...
+    @property
+    def graph_iterations(self) -> int: ...
+    @property
+    def timings_ms(self) -> dict[str, float]: ...
+    def to_dict(self) -> dict[str, Any]: ...
+    @classmethod
+    def _from_state(cls, state: dict[str, Any]) -> "Multiway": ...
+    def __eq__(self, value: object, /) -> bool: ...
+    def __reduce__(self) -> tuple[Any, tuple[dict[str, Any]]]: ...
+
 @final
 class Registrar:
     """A configured, reusable registration pipeline; immutable and safe to share between threads."""
@@ -140,6 +183,9 @@ class Registrar:
         *,
         inlier_threshold_m: Optional[float] = None,
     ) -> Registration: ...
+    def register_multiway(
+        self, clouds: Sequence[_Points], *, names: Optional[Sequence[str]] = None
+    ) -> "Multiway": ...
     def __reduce__(self) -> tuple[Any, tuple[Config]]: ...
 
 def register(
@@ -163,6 +209,17 @@ def register_correspondences(
     seed: int = 0,
     model: Optional[_Path] = None,
 ) -> Registration: ...
+def register_multiway(
+    clouds: Sequence[_Points],
+    *,
+    names: Optional[Sequence[str]] = None,
+    preset: Optional[_Preset] = None,
+    voxel_size_m: Optional[float] = None,
+    method: Optional[_Method] = None,
+    refine: bool = True,
+    seed: int = 0,
+    model: Optional[_Path] = None,
+) -> Multiway: ...
 def read_ply(path: _Path) -> npt.NDArray[np.float32]: ...
 def read_cloud(path: _Path) -> npt.NDArray[np.float32]: ...
 def write_ply(path: _Path, points: _Points, *, normals: Optional[_Points] = None) -> None: ...
