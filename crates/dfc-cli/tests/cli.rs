@@ -349,3 +349,27 @@ fn multiway_bad_input_exits_2() {
     let o = dfc(&["multiway"]);
     assert_eq!(o.status.code(), Some(2));
 }
+
+#[test]
+fn multiway_unconnected_fragment_exits_1() {
+    let tmp = tempfile::tempdir().unwrap();
+    // A sphere: no pair with the kitchen fragments can verify.
+    let points: Vec<[f32; 3]> = (0..20_000)
+        .map(|i| {
+            let (u, v) = (i as f32 * 0.618_034 % 1.0, (i as f32 + 0.5) / 20_000.0);
+            let (theta, z) = (u * std::f32::consts::TAU, 2.0 * v - 1.0);
+            let r = (1.0 - z * z).sqrt();
+            [1.5 * r * theta.cos(), 1.5 * r * theta.sin(), 1.5 * z]
+        })
+        .collect();
+    let sphere = tmp.path().join("sphere.ply");
+    dfc_core::io::write_ply(&sphere, &dfc_core::PointCloud::new(points)).unwrap();
+    let sphere = sphere.display().to_string();
+    let (a, b) = (data("demo/cloud_bin_0.ply"), data("demo/cloud_bin_1.ply"));
+    let o = dfc(&["multiway", &a, &b, &sphere, "--preset", "indoor", "--json"]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+    assert_eq!(v["fragments"][1]["registered"], true);
+    assert_eq!(v["fragments"][2]["registered"], false);
+    assert_eq!(v["unregistered"][0], "sphere");
+}

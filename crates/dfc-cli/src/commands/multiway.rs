@@ -113,10 +113,10 @@ pub fn run(cli: &Cli, args: &MultiwayArgs) -> Result<u8> {
         let round = |v: f64| (v * 1000.0).round() / 1000.0;
         let frags: Vec<_> = fragments
             .iter()
-            .zip(&m.registered)
-            .map(|(f, ok)| {
+            .zip(m.registered.iter().zip(&m.guessed))
+            .map(|(f, (ok, guess))| {
                 json!({"name": f.name, "cloud": f.cloud.display().to_string(), "registered": ok,
-                       "world_from_fragment": matrix_json(&f.world_from_fragment)})
+                       "guessed": guess, "world_from_fragment": matrix_json(&f.world_from_fragment)})
             })
             .collect();
         let edges: Vec<_> = m
@@ -158,9 +158,13 @@ pub fn run(cli: &Cli, args: &MultiwayArgs) -> Result<u8> {
         println!("{out}");
     } else {
         println!("world_from_fragment per fragment (translation, metres):");
-        for (f, ok) in fragments.iter().zip(&m.registered) {
+        for (f, (ok, guess)) in fragments.iter().zip(m.registered.iter().zip(&m.guessed)) {
             let t = f.world_from_fragment.translation;
-            let state = if *ok { "" } else { "  NOT registered" };
+            let state = match (ok, guess) {
+                (true, _) => "",
+                (false, true) => "  NOT registered (pose guessed from an untrusted pair)",
+                (false, false) => "  NOT registered (no pair reaches it)",
+            };
             println!("  {:<24} {:>9.4} {:>9.4} {:>9.4}{state}", f.name, t[0], t[1], t[2]);
         }
         println!(

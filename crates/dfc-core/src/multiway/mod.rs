@@ -20,7 +20,8 @@
 //!    whose weight falls below [`crate::config::MultiwayConfig::prune_weight`] removed, and a second optimisation
 //!    on the rest.
 //!
-//! Fragments that no trusted edge connects to the first one are reported unregistered.
+//! Fragments that no trusted edge connects to the first one are reported unregistered; each is
+//! still placed, as a guess, through its best-supported untrusted pair to a placed fragment.
 
 pub mod pose_graph;
 
@@ -94,10 +95,14 @@ pub struct MultiwayTimings {
 /// The result of a multiway registration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Multiway {
-    /// Per fragment: `world_from_fragment` (identity for the first, and for unregistered ones).
+    /// Per fragment: `world_from_fragment` (the identity for the first, and for a fragment that
+    /// no pair reaches).
     pub world_from_fragment: Vec<Transform>,
     /// Per fragment: whether trusted edges connect it to the first fragment.
     pub registered: Vec<bool>,
+    /// Per fragment not registered: whether its pose is a guess, chained from the best-supported
+    /// untrusted pair to a placed fragment (better than nothing for a map; not to be trusted).
+    pub guessed: Vec<bool>,
     /// Every pair tried.
     pub edges: Vec<EdgeReport>,
     /// The voxel size used, metres.
@@ -258,8 +263,45 @@ fn spanning_tree_poses(n: usize, edges: &[usize], reports: &[EdgeReport]) -> Vec
     poses
 }
 
-/// Source points the final refinement's ICP moves, at most.
-const REFINE_SOURCE_POINTS: usize = 10_000;
+/// Places the fragments the graph did not register through their best-supported pair (most
+/// inlier correspondences, trusted or not) to a fragment already placed, repeatedly; returns which
+/// were placed that way. Fragments no pair reaches stay at the identity.
+fn place_unregistered(poses: &mut [Transform], registered: &[bool], reports: &[EdgeReport]) -> Vec<bool> {
+    let n = poses.len();
+    let mut placed = registered.to_vec();
+    let mut guessed = vec![false; n];
+    for (p, &ok) in poses.iter_mut().zip(registered) {
+        if !ok {
+            *p = Transform::IDENTITY;
+        }
+    }
+    loop {
+        // The best-supported pair from a placed fragment to one that is not (ties: the earlier pair).
+        let mut best: Option<&EdgeReport> = None;
+        for e in reports {
+            if placed[e.target] != placed[e.source]
+                && e.num_inliers > 0
+                && best.is_none_or(|b| e.num_inliers > b.num_inliers)
+            {
+                best = Some(e);
+            }
+        }
+        let Some(e) = best else { break };
+        let (new, pose) = if placed[e.target] {
+            (e.source, poses[e.target] * e.target_from_source)
+        } else {
+            (e.target, poses[e.source] * e.target_from_source.inverse())
+        };
+        poses[new] = pose;
+        placed[new] = true;
+        guessed[new] = true;
+    }
+    guessed
+}
+
+/// Source points the final refinement's ICP moves, at most (a cap for dense scans: with 10000,
+/// seq20's ATE went from 0.77 to 0.92 cm).
+const REFINE_SOURCE_POINTS: usize = 50_000;
 
 /// The final refinement (step 6 of the module doc): returns the optimiser's iterations.
 #[allow(clippy::too_many_arguments)]
@@ -501,14 +543,11 @@ pub fn build_map(registrar: &Registrar, clouds: &[PointCloud], pairs: &Pairs) ->
     let refine_ms = ms(t);
     let registered =
         reachable(n, &in_graph.iter().map(|&k| (reports[k].target, reports[k].source)).collect::<Vec<_>>());
-    for (p, &ok) in poses.iter_mut().zip(&registered) {
-        if !ok {
-            *p = Transform::IDENTITY;
-        }
-    }
+    let guessed = place_unregistered(&mut poses, &registered, &reports);
     Ok(Multiway {
         world_from_fragment: poses,
         registered,
+        guessed,
         edges: reports,
         voxel_size_m: voxel,
         inlier_threshold_m: tau,
