@@ -60,6 +60,12 @@ fn method_dfc_errors_name_the_model() {
     let o = dfc(&["register", &good, &good, "--method", "dfc", "--model", &bogus]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("bogus.onnx") && !stderr(&o).contains("panicked"), "{}", stderr(&o));
+    // A library file that is not one: exit 2, naming it.
+    let lib = write(dir.path(), "libonnxruntime.so", b"not a library");
+    let o = dfc(&["register", &good, &good, "--method", "dfc", "--onnxruntime", &lib]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("ONNX Runtime: cannot load the library"), "{}", stderr(&o));
+    assert!(stderr(&o).contains(&lib) && !stderr(&o).contains("panicked"), "{}", stderr(&o));
     let o = dfc(&["register", &good, &good, "--method", "dfc", "--onnxruntime", "/nonexistent/ort"]);
     // An explicit library path that does not exist falls through to the other places; the
     // repository's third_party copy is found, so this still registers.

@@ -41,12 +41,32 @@ pub enum Error {
     /// A configuration value out of its allowed range, or a config file that does not parse.
     #[error("invalid configuration: {0}")]
     Config(String),
+    /// A model that cannot be used: a shipped model found nowhere, a file that is not an ONNX
+    /// model, or a model whose inputs or outputs are not the network's interface. (A model file
+    /// the operating system cannot open is an [`Error::Io`].)
+    #[error("{message}: {}", path.display())]
+    Model {
+        /// The model file (for a shipped model, its file name).
+        path: PathBuf,
+        /// What is wrong, in words (for example "cannot use the ONNX model (no output named
+        /// `features`)").
+        message: String,
+    },
+    /// The ONNX Runtime library cannot be found or loaded, or fails inside a run for a reason
+    /// that is not the model's.
+    #[error("ONNX Runtime: {0}")]
+    Runtime(String),
 }
 
 impl Error {
     /// Builds an [`Error::Format`] for `path`.
     pub fn format(path: impl Into<PathBuf>, message: impl Into<String>) -> Self {
         Self::Format { path: path.into(), message: message.into() }
+    }
+
+    /// Builds an [`Error::Model`] for the model file `path`.
+    pub fn model(path: impl Into<PathBuf>, message: impl Into<String>) -> Self {
+        Self::Model { path: path.into(), message: message.into() }
     }
 
     /// Builds an [`Error::Io`] for `path`.

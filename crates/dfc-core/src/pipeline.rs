@@ -161,8 +161,8 @@ impl Registrar {
     /// checks an explicit model file); the model itself is loaded on first use.
     ///
     /// # Errors
-    /// [`Error::Config`] if a value is out of range or method `dfc` finds no runtime library;
-    /// [`Error::Io`] for a missing `model.path`.
+    /// [`Error::Config`] if a value is out of range; [`Error::Runtime`] if method `dfc` finds no
+    /// runtime library; [`Error::Io`] for a missing `model.path`.
     pub fn new(config: Config) -> Result<Self> {
         config.validate()?;
         let network = if config.solver.method == Method::Dfc {
@@ -290,7 +290,8 @@ impl Registrar {
     /// the refined pose, on the output of [`Self::correspondences`].
     ///
     /// # Errors
-    /// Method `dfc` only: the model cannot be found, loaded or run.
+    /// Method `dfc` only: [`Error::Model`] if the model cannot be found or used,
+    /// [`Error::Io`] if its file cannot be read, [`Error::Runtime`] if ONNX Runtime fails.
     pub fn register_prepared(&self, prepared: Prepared) -> Result<Registration> {
         let cfg = &self.config;
         let t0 = Instant::now();
@@ -379,7 +380,8 @@ impl Registrar {
     /// [`Registration`]. `tau_m` is the inlier threshold.
     ///
     /// # Errors
-    /// Method `dfc` only: the model cannot be found, loaded or run.
+    /// Method `dfc` only: [`Error::Model`] if the model cannot be found or used,
+    /// [`Error::Io`] if its file cannot be read, [`Error::Runtime`] if ONNX Runtime fails.
     pub fn register_correspondences(&self, corr: Correspondences, tau_m: f64) -> Result<Registration> {
         let t0 = Instant::now();
         let outcome = self.solve_correspondences(&corr, tau_m)?;
@@ -425,7 +427,8 @@ impl Registrar {
     /// threshold `tau_m` metres (for callers that bring their own correspondences).
     ///
     /// # Errors
-    /// Method `dfc` only: the model cannot be found, loaded or run.
+    /// Method `dfc` only: [`Error::Model`] if the model cannot be found or used,
+    /// [`Error::Io`] if its file cannot be read, [`Error::Runtime`] if ONNX Runtime fails.
     pub fn solve_correspondences(&self, corr: &Correspondences, tau_m: f64) -> Result<SolveOutcome> {
         let s = &self.config.solver;
         let mut network_ms = 0.0;

@@ -7,8 +7,11 @@
 //! | `InvalidInput` while reading a file (an empty cloud, NaN in the file) | `OSError` |
 //! | `InvalidInput` otherwise (arrays, too few points after downsampling) | `ValueError` |
 //! | `Config` (a value out of range, an unknown preset or key) | `ValueError` |
-//! | `Config` about the ONNX Runtime library or a shipped model not found (`method="dfc"`) | `dfc.DfcError` |
+//! | `Model` (a shipped model not found, a file that is not a usable ONNX model) | `dfc.ModelError` |
+//! | `Runtime` (the ONNX Runtime library not found, not loadable, or failing) | `dfc.OnnxRuntimeError` |
 //! | anything else | `dfc.DfcError` |
+//!
+//! `ModelError` and `OnnxRuntimeError` are subclasses of `DfcError`.
 
 use dfc_core::Error;
 use pyo3::exceptions::{PyException, PyOSError, PyValueError};
@@ -19,6 +22,20 @@ pyo3::create_exception!(
     DfcError,
     PyException,
     "A dfc failure that is neither bad input (ValueError) nor a file problem (OSError)."
+);
+
+pyo3::create_exception!(
+    dfc,
+    ModelError,
+    DfcError,
+    "A model that cannot be used: a shipped model not found, or a file that is not the network's ONNX model."
+);
+
+pyo3::create_exception!(
+    dfc,
+    OnnxRuntimeError,
+    DfcError,
+    "The ONNX Runtime library cannot be found or loaded, or fails during a run."
 );
 
 /// What the caller was doing, which decides where `InvalidInput` goes.
@@ -51,11 +68,9 @@ pub fn to_py(err: Error, context: Context) -> PyErr {
             Context::File => PyOSError::new_err(message),
             Context::Data => PyValueError::new_err(message),
         },
-        // The runtime library or a shipped model not found: not a bad value of the caller's.
-        Error::Config(m) if m.contains("ONNX Runtime") || m.contains("DFC model") => {
-            DfcError::new_err(format!("invalid configuration: {m}"))
-        }
         e @ Error::Config(_) => PyValueError::new_err(e.to_string()),
+        e @ Error::Model { .. } => ModelError::new_err(e.to_string()),
+        e @ Error::Runtime(_) => OnnxRuntimeError::new_err(e.to_string()),
         other => DfcError::new_err(other.to_string()),
     }
 }

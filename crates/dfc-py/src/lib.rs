@@ -34,7 +34,7 @@ use pyo3::prelude::*;
 
 use crate::config::{PyConfig, apply_model, build_config, with_python_onnxruntime};
 use crate::convert::{points_arg, points_out, positive};
-use crate::error::{Context, DfcError, to_py};
+use crate::error::{Context, DfcError, ModelError, OnnxRuntimeError, to_py};
 use crate::registration::PyRegistration;
 
 /// A configured, reusable registration pipeline. Immutable and safe to share between threads:
@@ -244,6 +244,8 @@ fn write_ply(
 fn _dfc(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add("DfcError", m.py().get_type::<DfcError>())?;
+    m.add("ModelError", m.py().get_type::<ModelError>())?;
+    m.add("OnnxRuntimeError", m.py().get_type::<OnnxRuntimeError>())?;
     m.add_class::<PyConfig>()?;
     m.add_class::<PyRegistrar>()?;
     m.add_class::<PyRegistration>()?;

@@ -1,4 +1,5 @@
-"""Bad input raises ValueError naming the argument; file problems OSError; the rest DfcError."""
+"""Bad input raises ValueError naming the argument; file problems OSError; an unusable model
+ModelError; the rest DfcError."""
 
 from __future__ import annotations
 
@@ -76,6 +77,20 @@ def test_dfc_error_is_an_exception_class():
     assert issubclass(dfc.DfcError, Exception)
     assert not issubclass(dfc.DfcError, (ValueError, OSError))
     assert dfc.DfcError.__module__ == "dfc"
+
+
+def test_model_and_runtime_errors_are_dfc_errors():
+    for cls in (dfc.ModelError, dfc.OnnxRuntimeError):
+        assert issubclass(cls, dfc.DfcError)
+        assert not issubclass(cls, (ValueError, OSError))
+        assert cls.__module__ == "dfc"
+
+
+def test_a_file_that_is_not_a_model_is_a_model_error(tmp_path):
+    bogus = tmp_path / "bogus.onnx"
+    bogus.write_bytes(b"not a model")
+    with pytest.raises(dfc.ModelError, match="bogus.onnx"):
+        dfc.register_correspondences(GOOD, GOOD, inlier_threshold_m=0.1, model=bogus)
 
 
 def test_missing_file_is_file_not_found(tmp_path):

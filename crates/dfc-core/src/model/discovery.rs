@@ -122,7 +122,7 @@ fn fixed_places(explicit: Option<&Path>) -> Vec<(String, PathBuf)> {
 /// only if no earlier place has the library.
 ///
 /// # Errors
-/// [`Error::Config`] listing every place tried and how to get the library.
+/// [`Error::Runtime`] listing every place tried and how to get the library.
 pub fn find_onnxruntime(explicit: Option<&Path>) -> Result<PathBuf> {
     let mut places = fixed_places(explicit);
     if let Some(found) = places.iter().find_map(|(_, p)| resolve(p)) {
@@ -135,8 +135,8 @@ pub fn find_onnxruntime(explicit: Option<&Path>) -> Result<PathBuf> {
         places.push(place);
     }
     let tried: Vec<String> = places.iter().map(|(label, p)| format!("{label} ({})", p.display())).collect();
-    Err(Error::Config(format!(
-        "the ONNX Runtime library (1.32) was not found; tried: {}. Get it with `scripts/fetch_onnxruntime.sh` (from the onnxruntime wheel on PyPI), or `pip install onnxruntime==1.32.0`, or set ORT_DYLIB_PATH",
+    Err(Error::Runtime(format!(
+        "the library (1.32) was not found; tried: {}. Get it with `scripts/fetch_onnxruntime.sh` (from the onnxruntime wheel on PyPI), or `pip install onnxruntime==1.32.0`, or set ORT_DYLIB_PATH",
         tried.join("; ")
     )))
 }
@@ -177,6 +177,7 @@ mod tests {
         // The test binary lives in this checkout's target/, so the repository is found.
         assert!(places.iter().any(|(l, _)| l.contains("third_party")));
         if let Err(e) = find_onnxruntime(Some(&missing)) {
+            assert!(matches!(e, Error::Runtime(_)), "{e:?}");
             let msg = e.to_string();
             assert!(msg.contains("nothing-here") && msg.contains("fetch_onnxruntime.sh"), "{msg}");
         }

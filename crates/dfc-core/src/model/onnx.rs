@@ -34,10 +34,12 @@ static RUNTIME: OnceLock<std::result::Result<ort::environment::Environment, Stri
 fn runtime(library: &Path) -> Result<&'static ort::environment::Environment> {
     let loaded = RUNTIME.get_or_init(|| {
         ort::init_from(library)
-            .map_err(|e| format!("cannot load ONNX Runtime from {}: {e}", library.display()))
-            .and_then(|b| b.build().map_err(|e| e.to_string()))
+            .map_err(|e| format!("cannot load the library ({e}): {}", library.display()))
+            .and_then(|b| {
+                b.build().map_err(|e| format!("cannot start the library ({e}): {}", library.display()))
+            })
     });
-    loaded.as_ref().map_err(|e| Error::Config(e.clone()))
+    loaded.as_ref().map_err(|e| Error::Runtime(e.clone()))
 }
 
 /// A loaded model. `Sync`: runs are serialised by a mutex (ONNX Runtime parallelises inside a run).
@@ -56,8 +58,28 @@ impl std::fmt::Debug for OnnxModel {
     }
 }
 
+/// The model at `path` cannot be used (not an ONNX model, or not the network's interface).
 fn model_error(path: &Path, e: impl std::fmt::Display) -> Error {
-    Error::format(path, format!("cannot use the ONNX model ({e})"))
+    Error::model(path, format!("cannot use the ONNX model ({e})"))
+}
+
+/// ONNX Runtime failed while working with the model at `path` for a reason that is not the model's.
+fn runtime_error(path: &Path, e: impl std::fmt::Display) -> Error {
+    Error::Runtime(format!("failed with the model ({e}): {}", path.display()))
+}
+
+/// A failed run: the model's fault when ONNX Runtime rejects its graph or the inputs its
+/// interface names (the inputs dfc builds are fixed), the runtime's otherwise.
+fn run_error(path: &Path, e: &ort::Error) -> Error {
+    use ort::error::ErrorCode;
+    match e.code() {
+        ErrorCode::InvalidArgument
+        | ErrorCode::InvalidGraph
+        | ErrorCode::InvalidProtobuf
+        | ErrorCode::NoModel
+        | ErrorCode::NotImplemented => model_error(path, e),
+        _ => runtime_error(path, e),
+    }
 }
 
 impl OnnxModel {
@@ -65,8 +87,9 @@ impl OnnxModel {
     /// [`super::find_onnxruntime`]), using `threads` intra-op threads.
     ///
     /// # Errors
-    /// [`Error::Config`] if the runtime cannot be loaded, [`Error::Format`] naming the model file
-    /// if it cannot be read as an ONNX model.
+    /// [`Error::Runtime`] if the runtime library cannot be loaded; [`Error::Io`] if the model file
+    /// cannot be read; [`Error::Model`] naming the model file if it is not an ONNX model or not
+    /// the network's interface.
     pub fn load(model: &Path, library: &Path, threads: usize) -> Result<Self> {
         if !model.is_file() {
             return Err(Error::io(model, std::io::Error::from(std::io::ErrorKind::NotFound)));
@@ -82,13 +105,13 @@ impl OnnxModel {
     pub fn load_from_memory(bytes: &[u8], name: &Path, library: &Path, threads: usize) -> Result<Self> {
         let env = runtime(library)?;
         let model = name;
-        let session = Session::builder(env)
+        let mut builder = Session::builder(env)
             .and_then(|b| b.with_intra_threads(threads.max(1)).map_err(Into::into))
             // No busy-waiting after a run: the solver's rayon threads come next on the same cores
             // (network + solver at N = 5000: 68 -> 62 ms, the forward alone unchanged).
             .and_then(|b| b.with_intra_op_spinning(false).map_err(Into::into))
-            .and_then(|mut b| b.commit_from_memory(bytes))
-            .map_err(|e| model_error(model, e))?;
+            .map_err(|e| runtime_error(model, e))?;
+        let session = builder.commit_from_memory(bytes).map_err(|e| model_error(model, e))?;
         let graph_k = match session.inputs().iter().find(|i| i.name() == "knn_index") {
             None => None,
             Some(input) => {
@@ -124,7 +147,8 @@ impl OnnxModel {
     /// models/train/dfc_train/network.py; the pipeline computes it with the solver's kernel).
     ///
     /// # Errors
-    /// [`Error::Format`] naming the model if a run fails or its outputs have unexpected shapes;
+    /// [`Error::Model`] naming the model if it rejects the inputs or its outputs have unexpected
+    /// names or shapes; [`Error::Runtime`] if ONNX Runtime fails otherwise;
     /// [`Error::InvalidInput`] for fewer than [`MIN_CORRESPONDENCES`] rows, or a degree missing or
     /// of the wrong length.
     pub fn run(
@@ -141,9 +165,10 @@ impl OnnxModel {
         }
         let flat: Vec<f32> = correspondences.iter().flatten().copied().collect();
         let input = TensorRef::from_array_view(([1usize, n, 6], &flat[..]))
-            .map_err(|e| model_error(&self.path, e))?;
+            .map_err(|e| runtime_error(&self.path, e))?;
         let tau = [tau_m];
-        let tau = TensorRef::from_array_view(([1usize], &tau[..])).map_err(|e| model_error(&self.path, e))?;
+        let tau =
+            TensorRef::from_array_view(([1usize], &tau[..])).map_err(|e| runtime_error(&self.path, e))?;
         let graph = match self.graph_k {
             Some(k) => Some(super::graph::knn_graph(correspondences, k).ok_or_else(|| {
                 Error::InvalidInput(format!("the network needs at least {k} correspondences, got {n}"))
@@ -165,17 +190,17 @@ impl OnnxModel {
         let knn;
         if let (Some(g), Some(k)) = (&graph, self.graph_k) {
             knn = TensorRef::from_array_view(([1usize, n, k], &g[..]))
-                .map_err(|e| model_error(&self.path, e))?;
+                .map_err(|e| runtime_error(&self.path, e))?;
             inputs.push(("knn_index".into(), knn.into()));
         }
         let deg;
         if let Some(d) = degree {
-            deg = TensorRef::from_array_view(([1usize, n], d)).map_err(|e| model_error(&self.path, e))?;
+            deg = TensorRef::from_array_view(([1usize, n], d)).map_err(|e| runtime_error(&self.path, e))?;
             inputs.push(("degree".into(), deg.into()));
         }
         let mut session =
-            self.session.lock().map_err(|_| model_error(&self.path, "a previous run panicked"))?;
-        let outputs = session.run(inputs).map_err(|e| model_error(&self.path, e))?;
+            self.session.lock().map_err(|_| runtime_error(&self.path, "a previous run panicked"))?;
+        let outputs = session.run(inputs).map_err(|e| run_error(&self.path, &e))?;
         let get = |name: &str, want: usize| -> Result<Vec<f32>> {
             let value = outputs
                 .get(name)
@@ -205,9 +230,12 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let bogus = dir.path().join("bogus.onnx");
         std::fs::write(&bogus, b"not a protobuf").unwrap();
-        let err = OnnxModel::load(&bogus, &lib, 1).unwrap_err().to_string();
+        let err = OnnxModel::load(&bogus, &lib, 1).unwrap_err();
+        assert!(matches!(&err, Error::Model { path, .. } if *path == bogus), "{err:?}");
+        let err = err.to_string();
         assert!(err.contains("bogus.onnx") && err.contains("cannot use the ONNX model"), "{err}");
-        let missing = OnnxModel::load(&dir.path().join("missing.onnx"), &lib, 1).unwrap_err().to_string();
-        assert!(missing.contains("missing.onnx"), "{missing}");
+        let missing = OnnxModel::load(&dir.path().join("missing.onnx"), &lib, 1).unwrap_err();
+        assert!(matches!(&missing, Error::Io { .. }), "{missing:?}");
+        assert!(missing.to_string().contains("missing.onnx"), "{missing}");
     }
 }

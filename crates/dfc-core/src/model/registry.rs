@@ -63,7 +63,7 @@ pub enum ModelSource {
 /// The shipped model `name`: a file from [`model_search_path`], else the embedded copy.
 ///
 /// # Errors
-/// [`Error::Config`] listing the folders tried.
+/// [`Error::Model`] naming the file and listing the folders tried.
 pub fn find_model(name: &str) -> Result<ModelSource> {
     let places = model_search_path();
     for (_, dir) in &places {
@@ -78,10 +78,13 @@ pub fn find_model(name: &str) -> Result<ModelSource> {
         }
     }
     let tried: Vec<String> = places.iter().map(|(l, p)| format!("{l} ({})", p.display())).collect();
-    Err(Error::Config(format!(
-        "the DFC model `{name}` was not found; tried: {}. Set `model.path` (or `--model FILE.onnx`), or DFC_MODEL_DIR, or use `--method geometric`",
-        tried.join("; ")
-    )))
+    Err(Error::model(
+        name,
+        format!(
+            "the shipped DFC model was not found (tried: {}; set `model.path` (or `--model FILE.onnx`), or DFC_MODEL_DIR, or use `--method geometric`)",
+            tried.join("; ")
+        ),
+    ))
 }
 
 /// Whether method `dfc` can run with `config`: a model and the runtime library can be found.
@@ -109,7 +112,7 @@ impl Network {
     /// Resolves the library (and checks an explicit model file exists); loads nothing yet.
     ///
     /// # Errors
-    /// [`Error::Config`] if the library cannot be found; [`Error::Io`] for a missing explicit model.
+    /// [`Error::Runtime`] if the library cannot be found; [`Error::Io`] for a missing explicit model.
     pub fn new(config: &ModelConfig) -> Result<Self> {
         let library = find_onnxruntime(config.onnxruntime_path.as_deref())?;
         if let Some(p) = &config.path {
@@ -124,7 +127,7 @@ impl Network {
     /// The model for inlier threshold `tau_m`.
     ///
     /// # Errors
-    /// [`Error::Config`] if the shipped model is not found.
+    /// [`Error::Model`] if the shipped model is not found.
     pub fn model_source(&self, tau_m: f64) -> Result<ModelSource> {
         match &self.explicit {
             Some(p) => Ok(ModelSource::File(p.clone())),
@@ -135,14 +138,15 @@ impl Network {
     /// The loaded model for inlier threshold `tau_m` (loading it the first time).
     ///
     /// # Errors
-    /// As [`Self::model_path`] and [`OnnxModel::load`].
+    /// As [`Self::model_source`] and [`OnnxModel::load`]; [`Error::Runtime`] if an earlier load
+    /// panicked.
     pub fn model(&self, tau_m: f64) -> Result<Arc<OnnxModel>> {
         let source = self.model_source(tau_m)?;
         let key = (source.clone(), self.threads);
         let mut loaded = SESSIONS
             .get_or_init(|| Mutex::new(HashMap::new()))
             .lock()
-            .map_err(|_| Error::Config("a model load panicked".into()))?;
+            .map_err(|_| Error::Runtime("an earlier model load panicked".into()))?;
         if let Some(m) = loaded.get(&key) {
             return Ok(Arc::clone(m));
         }
@@ -155,5 +159,20 @@ impl Network {
         });
         loaded.insert(key, Arc::clone(&m));
         Ok(m)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_model_found_nowhere_is_a_model_error_naming_it() {
+        let err = find_model("no_such_model.onnx").unwrap_err();
+        assert!(
+            matches!(&err, Error::Model { path, .. } if path == Path::new("no_such_model.onnx")),
+            "{err:?}"
+        );
+        assert!(err.to_string().ends_with("no_such_model.onnx"), "{err}");
     }
 }

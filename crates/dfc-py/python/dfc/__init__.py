@@ -10,12 +10,16 @@ Two scans of the same place in (``(N, 3)`` float arrays), the rigid transform
     print(result.target_from_source, result.verified)
 
 Every call releases the GIL while it works. Bad arrays and options raise ``ValueError``, file
-problems ``OSError``, other failures ``dfc.DfcError``.
+problems ``OSError``, a model that cannot be used ``dfc.ModelError``, a missing or failing ONNX
+Runtime library ``dfc.OnnxRuntimeError`` (both subclasses of ``dfc.DfcError``), other failures
+``dfc.DfcError``.
 """
 
 from dfc._dfc import (
     Config,
     DfcError,
+    ModelError,
+    OnnxRuntimeError,
     Registrar,
     Registration,
     __version__,
@@ -33,6 +37,8 @@ from dfc._dfc import (
 __all__ = [
     "Config",
     "DfcError",
+    "ModelError",
+    "OnnxRuntimeError",
     "Registrar",
     "Registration",
     "__version__",

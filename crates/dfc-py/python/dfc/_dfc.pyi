@@ -15,6 +15,8 @@ _Preset = Literal["indoor", "outdoor", "object"]
 __all__ = [
     "__version__",
     "DfcError",
+    "ModelError",
+    "OnnxRuntimeError",
     "Config",
     "Registrar",
     "Registration",
@@ -33,6 +35,12 @@ __version__: str
 
 class DfcError(Exception):
     """A dfc failure that is neither bad input (ValueError) nor a file problem (OSError)."""
+
+class ModelError(DfcError):
+    """A model that cannot be used: a shipped model not found, or a file that is not the network's ONNX model."""
+
+class OnnxRuntimeError(DfcError):
+    """The ONNX Runtime library cannot be found or loaded, or fails during a run."""
 
 @final
 class Config:
