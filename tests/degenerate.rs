@@ -1,11 +1,11 @@
 //! Degenerate geometry must not give a confident answer: all points equal, a line, a plane.
 
-use dfc_core::{Config, PointCloud, Registrar};
+use dfc_core::{Config, PointCloud, Preset, Registrar};
 
 fn try_register(points: Vec<[f32; 3]>) -> Result<bool, String> {
     let source = PointCloud::new(points.clone());
     let target = PointCloud::new(points.iter().map(|p| [p[0] + 0.1, p[1], p[2]]).collect());
-    let mut c = Config::preset("indoor").unwrap();
+    let mut c = Config::preset(Preset::Indoor);
     c.preprocess.voxel_size_m = Some(0.05);
     match Registrar::new(c).unwrap().register(&source, &target) {
         Ok(r) => {

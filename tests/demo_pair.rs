@@ -6,7 +6,7 @@ use dfc_core::config::Method;
 use dfc_core::geometry::Transform;
 use dfc_core::io::manifest::read_manifest;
 use dfc_core::metrics::pose_error;
-use dfc_core::{Config, PointCloud, Registrar, Registration};
+use dfc_core::{Config, PointCloud, Preset, Registrar, Registration};
 
 fn demo() -> (PointCloud, PointCloud, Transform) {
     let pairs = read_manifest(&dfc_tests::data("demo/pairs.tsv"), None).unwrap();
@@ -24,7 +24,7 @@ fn register(config: Config, s: &PointCloud, t: &PointCloud) -> Registration {
 fn demo_pair_registers_within_thresholds() {
     let (s, t, truth) = demo();
     for method in [Method::Geometric, Method::Ransac] {
-        let mut c = Config::preset("indoor").unwrap();
+        let mut c = Config::preset(Preset::Indoor);
         c.solver.method = method;
         let r = register(c, &s, &t);
         let e = pose_error(&r.target_from_source, &truth);
@@ -40,8 +40,8 @@ fn demo_pair_registers_within_thresholds() {
 #[test]
 fn swapping_source_and_target_inverts_the_result() {
     let (s, t, _) = demo();
-    let forward = register(Config::preset("indoor").unwrap(), &s, &t);
-    let backward = register(Config::preset("indoor").unwrap(), &t, &s);
+    let forward = register(Config::preset(Preset::Indoor), &s, &t);
+    let backward = register(Config::preset(Preset::Indoor), &t, &s);
     let loop_ = forward.target_from_source * backward.target_from_source;
     let e = pose_error(&loop_, &Transform::IDENTITY);
     assert!(e.rotation_deg < 1.0 && e.translation_m < 0.03, "{e:?}");
@@ -55,13 +55,13 @@ fn deterministic_whatever_the_thread_count() {
             .num_threads(threads)
             .build()
             .unwrap()
-            .install(|| register(Config::preset("indoor").unwrap(), &s, &t))
+            .install(|| register(Config::preset(Preset::Indoor), &s, &t))
     };
     let (a, b) = (run(1), run(3));
     assert_eq!(a.target_from_source, b.target_from_source);
     assert_eq!(a.num_inliers, b.num_inliers);
     assert_eq!(a.correspondences, b.correspondences);
-    let mut c = Config::preset("indoor").unwrap();
+    let mut c = Config::preset(Preset::Indoor);
     c.solver.method = Method::Ransac;
     let r1 = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
@@ -82,7 +82,7 @@ fn registers_a_rigidly_moved_copy_of_itself() {
     let (_, t, _) = demo();
     let truth = Transform::from_axis_angle([0.4, -0.7, 0.6], 2.5, [3.0, -1.0, 0.5]);
     let moved = PointCloud::new(t.points.iter().map(|p| truth.inverse().apply(*p)).collect());
-    let r = register(Config::preset("indoor").unwrap(), &moved, &t);
+    let r = register(Config::preset(Preset::Indoor), &moved, &t);
     let e = pose_error(&r.target_from_source, &truth);
     assert!(r.verified && e.rotation_deg < 0.5 && e.translation_m < 0.02, "{e:?}");
 }

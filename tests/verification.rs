@@ -2,7 +2,7 @@
 //! same turned by 180 degrees aligns with full fitness either way, so no answer can be trusted.
 
 use dfc_core::config::Method;
-use dfc_core::{Config, Correspondences, PointCloud, Registrar, Transform};
+use dfc_core::{Config, Correspondences, PointCloud, Preset, Registrar, Transform};
 
 /// A 6 m x 4 m x 2.5 m room centred on the origin, symmetric under a half turn about the z
 /// axis: wavy floor and walls (cosines of even order in x, y), and two identical boxes placed
@@ -62,7 +62,7 @@ fn symmetric_room() -> Vec<[f32; 3]> {
 }
 
 fn config(method: Method) -> Config {
-    let mut c = Config::preset("indoor").unwrap();
+    let mut c = Config::preset(Preset::Indoor);
     c.solver.method = method;
     c
 }

@@ -6,6 +6,7 @@
 use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
+use dfc_core::{Method, Preset};
 
 /// dfc: fast, robust global point-cloud registration.
 ///
@@ -61,7 +62,7 @@ pub enum Command {
 pub struct PipelineArgs {
     /// Preset: indoor (voxel 0.05 m, tau 0.10 m), outdoor (0.30 m, 0.60 m), object (voxel from the clouds).
     #[arg(long, value_name = "NAME")]
-    pub preset: Option<String>,
+    pub preset: Option<Preset>,
     /// Voxel size in metres (default: from the preset, or chosen from the clouds).
     #[arg(long, value_name = "METRES")]
     pub voxel_size_m: Option<f64>,
@@ -94,8 +95,8 @@ pub struct RegisterArgs {
     /// Solver: sc2 (second-order consistency, the default), geometric (first-order
     /// consistency), dfc (the trained network + deep feature matching; needs ONNX Runtime) or
     /// ransac.
-    #[arg(long, value_name = "NAME")]
-    pub method: Option<String>,
+    #[arg(long, value_name = "NAME", value_parser = method)]
+    pub method: Option<Method>,
     /// Write the source, moved into the target frame, to this PLY file.
     #[arg(long, value_name = "ALIGNED.ply")]
     pub output: Option<PathBuf>,
@@ -120,8 +121,8 @@ pub struct EvalArgs {
     #[arg(long, value_name = "DIR")]
     pub fragments: Option<PathBuf>,
     /// Comma-separated solvers to compare in one run (sc2, geometric, dfc, ransac).
-    #[arg(long, value_name = "A,B", default_value = "sc2", value_delimiter = ',')]
-    pub methods: Vec<String>,
+    #[arg(long, value_name = "A,B", default_value = "sc2", value_delimiter = ',', value_parser = method_item)]
+    pub methods: Vec<Option<Method>>,
     /// Only pairs whose dataset label is in this comma-separated list.
     #[arg(long, value_name = "A,B", value_delimiter = ',')]
     pub datasets: Vec<String>,
@@ -142,8 +143,8 @@ pub struct SolveArgs {
     #[arg(long, value_name = "METRES")]
     pub inlier_threshold_m: f64,
     /// Solver: sc2 (second-order consistency, the default), geometric, dfc or ransac.
-    #[arg(long, value_name = "NAME")]
-    pub method: Option<String>,
+    #[arg(long, value_name = "NAME", value_parser = method)]
+    pub method: Option<Method>,
     /// The ONNX model for method dfc (default: the shipped one for the inlier threshold).
     #[arg(long, value_name = "FILE.onnx")]
     pub model: Option<PathBuf>,
@@ -158,9 +159,9 @@ pub struct SolveArgs {
 /// `dfc config`.
 #[derive(Debug, Args)]
 pub struct ConfigArgs {
-    /// Solver to put in the configuration.
-    #[arg(long, value_name = "NAME")]
-    pub method: Option<String>,
+    /// Solver to put in the configuration (sc2, geometric, dfc or ransac).
+    #[arg(long, value_name = "NAME", value_parser = method)]
+    pub method: Option<Method>,
     /// Pipeline options.
     #[command(flatten)]
     pub pipeline: PipelineArgs,
@@ -213,4 +214,16 @@ pub struct SynthArgs {
     /// inlier ratio) of every pair of this manifest.
     #[arg(long, value_name = "MANIFEST", conflicts_with_all = ["pairs", "out"])]
     pub stats: Option<PathBuf>,
+}
+
+/// A `--method` value: [`Method`]'s `FromStr`, surrounding spaces ignored.
+fn method(s: &str) -> Result<Method, dfc_core::Error> {
+    s.trim().parse()
+}
+
+/// One item of `--methods`: as [`method`], but an empty item (`sc2,` or `sc2,,ransac`) is
+/// `None`, skipped.
+fn method_item(s: &str) -> Result<Option<Method>, dfc_core::Error> {
+    let s = s.trim();
+    if s.is_empty() { Ok(None) } else { s.parse().map(Some) }
 }

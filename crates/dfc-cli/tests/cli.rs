@@ -217,6 +217,24 @@ fn config_prints_toml_that_reads_back() {
 }
 
 #[test]
+fn methods_and_presets_are_checked_naming_the_valid_ones() {
+    let o = dfc(&["config", "--method", " ransac", "--preset", "object"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let c = dfc_core::Config::from_toml(&stdout(&o)).unwrap();
+    assert_eq!(c.solver.method, dfc_core::Method::Ransac);
+    assert_eq!(c.preprocess.auto_voxel_target_points, 5000);
+    for (bad, want) in [
+        (vec!["config", "--method", "icp"], "`geometric`, `sc2`, `ransac` or `dfc`"),
+        (vec!["eval", "pairs.tsv", "--methods", "sc2,icp"], "`geometric`, `sc2`, `ransac` or `dfc`"),
+        (vec!["config", "--preset", "underwater"], "indoor, outdoor, object"),
+    ] {
+        let o = dfc(&bad);
+        assert_eq!(o.status.code(), Some(2), "{bad:?}: {}", stderr(&o));
+        assert!(stderr(&o).contains(want), "{bad:?}: {}", stderr(&o));
+    }
+}
+
+#[test]
 fn save_correspondences_then_solve_them() {
     let dir = tempfile::tempdir().unwrap();
     let npy = dir.path().join("corr.npy");

@@ -13,7 +13,7 @@ use dfc_core::matching::match_features;
 use dfc_core::refine::{IcpMethod, IcpParams, icp};
 use dfc_core::solver::consistency::{self, ConsistencyParams};
 use dfc_core::solver::ransac::{self, RansacParams};
-use dfc_core::{Config, PointCloud, Registrar};
+use dfc_core::{Config, PointCloud, Preset, Registrar};
 
 fn demo(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/demo").join(name)
@@ -76,7 +76,7 @@ fn stages(c: &mut Criterion) {
         b.iter(|| dfc_core::solver::sc2::solve(black_box(&corr), &sp).unwrap())
     });
     // The learned path (network + solver) on the same real correspondences.
-    let mut dfc_config = Config::preset("indoor").unwrap();
+    let mut dfc_config = Config::preset(Preset::Indoor);
     dfc_config.solver.method = Method::Dfc;
     let dfc = Registrar::new(dfc_config).expect("the ONNX Runtime library (scripts/fetch_onnxruntime.sh)");
     g.bench_function("network_and_solver_dfc", |b| {
@@ -152,7 +152,7 @@ fn stages(c: &mut Criterion) {
     g.sample_size(10);
     g.throughput(Throughput::Elements((source.len() + target.len()) as u64));
     for method in [Method::Sc2, Method::Geometric, Method::Ransac, Method::Dfc] {
-        let mut config = Config::preset("indoor").unwrap();
+        let mut config = Config::preset(Preset::Indoor);
         config.solver.method = method;
         let r = Registrar::new(config).unwrap();
         g.bench_function(format!("demo_pair_{}", method.name()), |b| {
@@ -241,7 +241,7 @@ fn network(c: &mut Criterion) {
     let corr = synthetic(5000, 0.05, 2);
     let rows: Vec<[f32; 6]> =
         corr.source.iter().zip(&corr.target).map(|(a, b)| [a[0], a[1], a[2], b[0], b[1], b[2]]).collect();
-    let mut config = Config::preset("indoor").unwrap();
+    let mut config = Config::preset(Preset::Indoor);
     config.solver.method = Method::Dfc;
     let net = Network::new(&config.model).expect("the ONNX Runtime library (scripts/fetch_onnxruntime.sh)");
     let model = net.model(0.1).expect("the shipped indoor model");

@@ -139,7 +139,10 @@ pub enum Method {
 }
 
 impl Method {
-    /// The method's name as the CLI spells it.
+    /// Every method, in the order error messages list them.
+    pub const ALL: [Self; 4] = [Self::Geometric, Self::Sc2, Self::Ransac, Self::Dfc];
+
+    /// The method's name as the CLI, the config file and the Python `method=` spell it.
     #[must_use]
     pub fn name(self) -> &'static str {
         match self {
@@ -151,19 +154,34 @@ impl Method {
     }
 }
 
+impl std::fmt::Display for Method {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 impl std::str::FromStr for Method {
     type Err = Error;
 
+    /// The method named `s`, spelled exactly as [`Method::name`] gives it.
     fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "geometric" => Ok(Self::Geometric),
-            "ransac" => Ok(Self::Ransac),
-            "sc2" => Ok(Self::Sc2),
-            "dfc" => Ok(Self::Dfc),
-            other => Err(Error::Config(format!(
-                "unknown method `{other}` (expected `geometric`, `sc2`, `ransac` or `dfc`)"
-            ))),
-        }
+        Self::ALL.into_iter().find(|m| m.name() == s).ok_or_else(|| {
+            Error::Config(format!(
+                "unknown method `{s}` (expected {})",
+                one_of(Self::ALL.map(Self::name), '`')
+            ))
+        })
+    }
+}
+
+/// `names` as a list for a message, each quoted with `quote`: "`a`, `b` or `c`".
+#[must_use]
+pub fn one_of<const N: usize>(names: [&str; N], quote: char) -> String {
+    let quoted: Vec<String> = names.iter().map(|n| format!("{quote}{n}{quote}")).collect();
+    match quoted.split_last() {
+        None => String::new(),
+        Some((last, [])) => last.clone(),
+        Some((last, rest)) => format!("{} or {last}", rest.join(", ")),
     }
 }
 
@@ -379,38 +397,73 @@ impl Default for ModelConfig {
     }
 }
 
-/// Names of the built-in presets.
-pub const PRESETS: [&str; 3] = ["indoor", "outdoor", "object"];
+/// A built-in starting configuration for a kind of data (see [`Config::preset`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Preset {
+    /// RGB-D fragments: voxel 0.05 m, tau 0.10 m.
+    Indoor,
+    /// `LiDAR` sweeps: voxel 0.30 m, tau 0.60 m.
+    Outdoor,
+    /// Small scanned objects: voxel chosen from the clouds for about 5000 points, tau 2 voxels.
+    Object,
+}
+
+impl Preset {
+    /// Every preset, in the order error messages list them.
+    pub const ALL: [Self; 3] = [Self::Indoor, Self::Outdoor, Self::Object];
+
+    /// The preset's name as the CLI and the Python `preset=` spell it.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Indoor => "indoor",
+            Self::Outdoor => "outdoor",
+            Self::Object => "object",
+        }
+    }
+}
+
+impl std::fmt::Display for Preset {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Preset {
+    type Err = Error;
+
+    /// The preset named `s`, spelled exactly as [`Preset::name`] gives it.
+    fn from_str(s: &str) -> Result<Self> {
+        Self::ALL.into_iter().find(|p| p.name() == s).ok_or_else(|| {
+            Error::Config(format!(
+                "unknown preset `{s}` (expected one of {})",
+                Self::ALL.map(Self::name).join(", ")
+            ))
+        })
+    }
+}
 
 impl Config {
-    /// A built-in preset: `indoor` (RGB-D fragments: voxel 0.05 m, tau 0.10 m), `outdoor` (`LiDAR`
-    /// sweeps: voxel 0.30 m, tau 0.60 m) or `object` (small scanned objects: voxel chosen from
-    /// the clouds for about 5000 points, tau 2 voxels).
-    ///
-    /// # Errors
-    /// [`Error::Config`] for another name.
-    pub fn preset(name: &str) -> Result<Self> {
+    /// The configuration of a built-in [`Preset`]: the defaults with the preset's voxel size and
+    /// inlier threshold (for [`Preset::Object`], the automatic voxel's target point count).
+    #[must_use]
+    pub fn preset(preset: Preset) -> Self {
         let mut c = Self::default();
-        match name {
-            "indoor" => {
+        match preset {
+            Preset::Indoor => {
                 c.preprocess.voxel_size_m = Some(0.05);
                 c.verify.inlier_threshold_m = Some(0.10);
             }
-            "outdoor" => {
+            Preset::Outdoor => {
                 c.preprocess.voxel_size_m = Some(0.30);
                 c.verify.inlier_threshold_m = Some(0.60);
             }
-            "object" => {
+            Preset::Object => {
                 c.preprocess.auto_voxel_target_points = 5000;
             }
-            other => {
-                return Err(Error::Config(format!(
-                    "unknown preset `{other}` (expected one of {})",
-                    PRESETS.join(", ")
-                )));
-            }
         }
-        Ok(c)
+        c
     }
 
     /// Parses a TOML document; missing fields take their defaults, unknown fields are errors.
@@ -535,12 +588,32 @@ mod tests {
 
     #[test]
     fn toml_round_trip_and_presets() {
-        for name in PRESETS {
-            let c = Config::preset(name).unwrap();
+        for preset in Preset::ALL {
+            let c = Config::preset(preset);
             let text = c.to_toml().unwrap();
             assert_eq!(Config::from_toml(&text).unwrap(), c, "{text}");
         }
-        assert!(Config::preset("underwater").is_err());
+    }
+
+    #[test]
+    fn methods_and_presets_parse_their_names_only() {
+        for m in Method::ALL {
+            assert_eq!(m.name().parse::<Method>().unwrap(), m);
+            assert_eq!(m.to_string(), m.name());
+            // The config file's spelling is the same.
+            assert_eq!(serde_json::to_value(m).unwrap(), m.name());
+        }
+        for p in Preset::ALL {
+            assert_eq!(p.name().parse::<Preset>().unwrap(), p);
+            assert_eq!(p.to_string(), p.name());
+            assert_eq!(serde_json::to_value(p).unwrap(), p.name());
+        }
+        let e = "icp".parse::<Method>().unwrap_err().to_string();
+        assert!(e.ends_with("unknown method `icp` (expected `geometric`, `sc2`, `ransac` or `dfc`)"), "{e}");
+        let e = "underwater".parse::<Preset>().unwrap_err().to_string();
+        assert!(e.ends_with("unknown preset `underwater` (expected one of indoor, outdoor, object)"), "{e}");
+        assert!("SC2".parse::<Method>().is_err() && " sc2".parse::<Method>().is_err());
+        assert!("Indoor".parse::<Preset>().is_err());
     }
 
     #[test]

@@ -19,7 +19,7 @@
 //!
 //! # Examples
 //! ```
-//! use dfc_core::{Config, PointCloud, Registrar, geometry::Transform};
+//! use dfc_core::{Config, PointCloud, Preset, Registrar, geometry::Transform};
 //!
 //! // A synthetic "scan": points on three perpendicular wavy walls.
 //! let mut pts = Vec::new();
@@ -36,7 +36,7 @@
 //! let truth = Transform::from_axis_angle([0.2, 1.0, 0.1], 0.6, [0.3, -0.2, 0.1]);
 //! let source = PointCloud::new(pts.iter().map(|p| truth.inverse().apply(*p)).collect());
 //!
-//! let mut config = Config::preset("indoor").unwrap();
+//! let mut config = Config::preset(Preset::Indoor);
 //! config.preprocess.voxel_size_m = Some(0.05);
 //! let result = Registrar::new(config).unwrap().register(&source, &target).unwrap();
 //! assert!(result.verified);
@@ -58,7 +58,7 @@ pub mod refine;
 pub mod solver;
 
 pub use cloud::{Correspondences, Point, PointCloud};
-pub use config::Config;
+pub use config::{Config, Method, Preset};
 pub use error::{Error, Result};
 pub use geometry::Transform;
 pub use pipeline::{Registrar, Registration};

@@ -1,7 +1,7 @@
 //! `dfc.Config`: the whole pipeline configuration, to and from TOML and dict.
 
 use dfc_core::Config;
-use dfc_core::config::Method;
+use dfc_core::config::{Method, Preset};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple, PyType};
@@ -83,25 +83,28 @@ pub fn py_to_value(obj: &Bound<'_, PyAny>, at: &str) -> PyResult<Value> {
     )))
 }
 
-/// Parses a method name: `sc2`, `geometric`, `ransac` or `dfc`.
+/// Parses a method name ([`Method`]'s `FromStr`: `sc2`, `geometric`, `ransac` or `dfc`).
 ///
 /// # Errors
-/// `ValueError` for another name.
+/// `ValueError` for another name, listing the valid ones.
 pub fn parse_method(name: &str) -> PyResult<Method> {
     name.parse().map_err(|_| {
-        PyValueError::new_err(format!("`method` must be 'geometric', 'sc2', 'ransac' or 'dfc', got '{name}'"))
+        PyValueError::new_err(format!(
+            "`method` must be {}, got '{name}'",
+            dfc_core::config::one_of(Method::ALL.map(Method::name), '\'')
+        ))
     })
 }
 
 /// Applies `model=` (a path to an ONNX model, or None for the shipped one): it implies method
-/// `dfc` unless another was asked for.
+/// `dfc` unless `method_given` (the caller named a method, already in `config`) says another.
 ///
 /// # Errors
 /// `TypeError` for something that is not a path; `ValueError` for a model with another method.
 pub fn apply_model(
     config: &mut Config,
     model: Option<&Bound<'_, PyAny>>,
-    method: Option<&str>,
+    method_given: bool,
 ) -> PyResult<()> {
     let Some(m) = model.filter(|m| !m.is_none()) else {
         return Ok(());
@@ -109,12 +112,13 @@ pub fn apply_model(
     let path: std::path::PathBuf = m.extract().map_err(|_| {
         pyo3::exceptions::PyTypeError::new_err("`model` must be a path (str or os.PathLike) to an .onnx file")
     })?;
-    match method {
-        Some(name) if name != "dfc" => {
-            return Err(PyValueError::new_err(format!("`model` is for method 'dfc', not '{name}'")));
-        }
-        _ => config.solver.method = Method::Dfc,
+    if method_given && config.solver.method != Method::Dfc {
+        return Err(PyValueError::new_err(format!(
+            "`model` is for method 'dfc', not '{}'",
+            config.solver.method
+        )));
     }
+    config.solver.method = Method::Dfc;
     config.model.path = Some(path);
     Ok(())
 }
@@ -162,7 +166,7 @@ pub fn build_config(
     seed: u64,
 ) -> PyResult<Config> {
     let mut c = match preset {
-        Some(name) => Config::preset(name).map_err(|e| to_py(e, Context::Data))?,
+        Some(name) => Config::preset(name.parse::<Preset>().map_err(|e| to_py(e, Context::Data))?),
         None => Config::default(),
     };
     if let Some(v) = voxel_size_m {

@@ -164,7 +164,7 @@ fn register(
     model: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PyRegistration> {
     let mut config = build_config(preset, voxel_size_m, None, method, refine, seed)?;
-    apply_model(&mut config, model, method)?;
+    apply_model(&mut config, model, method.is_some())?;
     let config = with_python_onnxruntime(py, config);
     let registrar = Registrar::new(config).map_err(|e| to_py(e, Context::Data))?;
     register_clouds(py, &registrar, source, target)
@@ -186,7 +186,7 @@ fn register_correspondences(
     model: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PyRegistration> {
     let mut config = build_config(preset, None, inlier_threshold_m, method, true, seed)?;
-    apply_model(&mut config, model, method)?;
+    apply_model(&mut config, model, method.is_some())?;
     let config = with_python_onnxruntime(py, config);
     let registrar = Registrar::new(config).map_err(|e| to_py(e, Context::Data))?;
     register_corr(py, &registrar, source_points, target_points, inlier_threshold_m)

@@ -5,7 +5,7 @@ use std::path::Path;
 use dfc_core::geometry::PointIndex;
 use dfc_core::geometry::{NormalOrientation, Transform, estimate_normals, voxel_down};
 use dfc_core::metrics::pose_error;
-use dfc_core::{Config, PointCloud, Registrar};
+use dfc_core::{Config, PointCloud, Preset, Registrar};
 use dfc_synth::stats::overlap_ratio;
 use dfc_synth::{Kind, SynthOptions, generate_pair, write_dataset};
 
@@ -62,10 +62,8 @@ fn noiseless_indoor_pair_has_exact_ground_truth() {
     assert!(exact < 5e-4, "median point-to-plane distance {exact} m under the ground truth");
     assert!(wrong > 2.0 * exact + 2e-3, "a perturbed transform gives {wrong} m against {exact} m");
     // And the pipeline registers it to the stated transform.
-    let result = Registrar::new(Config::preset("indoor").unwrap())
-        .unwrap()
-        .register(&pair.source, &pair.target)
-        .unwrap();
+    let result =
+        Registrar::new(Config::preset(Preset::Indoor)).unwrap().register(&pair.source, &pair.target).unwrap();
     let err = pose_error(&result.target_from_source, &gt);
     assert!(err.rotation_deg < 1.0 && err.translation_m < 0.03, "{err:?}");
 }
@@ -77,7 +75,7 @@ fn noiseless_object_pair_registers_to_the_ground_truth() {
     o.noise = false;
     o.overlap = Some((0.6, 1.0));
     let pair = generate_pair(&o, 0).unwrap();
-    let mut config = Config::preset("object").unwrap();
+    let mut config = Config::preset(Preset::Object);
     config.preprocess.voxel_size_m = Some(pair.voxel_m);
     let result = Registrar::new(config).unwrap().register(&pair.source, &pair.target).unwrap();
     let err = pose_error(&result.target_from_source, &pair.target_from_source);

@@ -49,12 +49,7 @@ fn load_pair(p: &PairSpec) -> Result<(PointCloud, PointCloud)> {
 
 /// Runs the command.
 pub fn run(cli: &Cli, args: &EvalArgs) -> Result<u8> {
-    let methods: Vec<_> = args
-        .methods
-        .iter()
-        .filter(|m| !m.trim().is_empty())
-        .map(|m| super::parse_method(m).map(|x| (m.trim().to_string(), x)))
-        .collect::<Result<_>>()?;
+    let methods: Vec<_> = args.methods.iter().flatten().map(|&m| (m.name().to_string(), m)).collect();
     let base = super::build_config(cli, &args.pipeline)?;
     let mut pairs = read_manifest(&args.manifest, args.fragments.as_deref())?;
     if !args.datasets.is_empty() {

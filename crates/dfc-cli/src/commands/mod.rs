@@ -8,7 +8,6 @@ mod synth;
 
 use anyhow::{Context, Result};
 use dfc_core::Config;
-use dfc_core::config::Method;
 
 use crate::cli::{Cli, Command, PipelineArgs};
 
@@ -30,8 +29,8 @@ pub fn run(cli: &Cli) -> Result<u8> {
         Command::Synth(args) => synth::run(cli, args),
         Command::Config(args) => {
             let mut config = build_config(cli, &args.pipeline)?;
-            if let Some(m) = &args.method {
-                config.solver.method = m.parse()?;
+            if let Some(m) = args.method {
+                config.solver.method = m;
             }
             print!("{}", config.to_toml()?);
             Ok(0)
@@ -47,16 +46,16 @@ pub fn build_config(cli: &Cli, p: &PipelineArgs) -> Result<Config> {
                 .with_context(|| format!("cannot read the config file {}", path.display()))?;
             let mut c =
                 Config::from_toml(&text).with_context(|| format!("in the config file {}", path.display()))?;
-            if let Some(name) = &p.preset {
+            if let Some(preset) = p.preset {
                 // A preset with a file: the preset's lengths, the file's everything else.
-                let preset = Config::preset(name)?;
+                let preset = Config::preset(preset);
                 c.preprocess.voxel_size_m = c.preprocess.voxel_size_m.or(preset.preprocess.voxel_size_m);
                 c.verify.inlier_threshold_m =
                     c.verify.inlier_threshold_m.or(preset.verify.inlier_threshold_m);
             }
             c
         }
-        (None, Some(name)) => Config::preset(name)?,
+        (None, Some(preset)) => Config::preset(*preset),
         (None, None) => Config::default(),
     };
     if let Some(v) = p.voxel_size_m {
@@ -79,9 +78,4 @@ pub fn build_config(cli: &Cli, p: &PipelineArgs) -> Result<Config> {
     }
     config.validate()?;
     Ok(config)
-}
-
-/// Parses a method name, with the CLI's error.
-pub fn parse_method(name: &str) -> Result<Method> {
-    Ok(name.trim().parse::<Method>()?)
 }

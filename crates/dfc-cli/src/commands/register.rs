@@ -36,8 +36,8 @@ pub fn read_gt(path: &Path) -> Result<Transform> {
 /// Runs the command.
 pub fn run(cli: &Cli, args: &RegisterArgs) -> Result<u8> {
     let mut config = super::build_config(cli, &args.pipeline)?;
-    if let Some(m) = &args.method {
-        config.solver.method = super::parse_method(m)?;
+    if let Some(m) = args.method {
+        config.solver.method = m;
     }
     let gt = args.gt.as_deref().map(read_gt).transpose()?;
     let registrar = Registrar::new(config)?;

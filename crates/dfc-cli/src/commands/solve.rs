@@ -22,8 +22,8 @@ pub fn run(cli: &Cli, args: &SolveArgs) -> Result<u8> {
         onnxruntime: None,
     };
     let mut config = super::build_config(cli, &pipeline)?;
-    if let Some(m) = &args.method {
-        config.solver.method = super::parse_method(m)?;
+    if let Some(m) = args.method {
+        config.solver.method = m;
     }
     let gt = args.gt.as_deref().map(super::register::read_gt).transpose()?;
     let registrar = Registrar::new(config)?;
