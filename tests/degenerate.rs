@@ -3,8 +3,8 @@
 use dfc_core::{Config, PointCloud, Preset, Registrar};
 
 fn try_register(points: Vec<[f32; 3]>) -> Result<bool, String> {
-    let source = PointCloud::new(points.clone());
     let target = PointCloud::new(points.iter().map(|p| [p[0] + 0.1, p[1], p[2]]).collect());
+    let source = PointCloud::new(points);
     let mut c = Config::preset(Preset::Indoor);
     c.preprocess.voxel_size_m = Some(0.05);
     match Registrar::new(c).unwrap().register(&source, &target) {

@@ -142,7 +142,7 @@ fn rust_graph_matches_and_feeds_the_knn_input_model() {
     assert!(worst < 1e-4);
 }
 
-/// The shipped indoor model (the knn_index + degree variant) through Rust + ORT against the
+/// The shipped indoor model (the `knn_index` + degree variant) through Rust + ORT against the
 /// PyTorch reference of the same checkpoint on a fixture pair (`models/golden/dfc_indoor_n500.npz`):
 /// the Rust graph and the Rust compatibility degree feed it.
 #[test]

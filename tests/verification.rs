@@ -99,7 +99,7 @@ fn two_pose_correspondences(
 ) -> Correspondences {
     let mut state = 12345u64;
     let mut rnd = move || {
-        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        state = state.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
         ((state >> 40) as f32) / (1u64 << 24) as f32
     };
     let mut src = Vec::with_capacity(n);

@@ -1,5 +1,6 @@
 //! The real `dfc` binary, run in a temporary folder: outputs, exit codes, and bad input.
 
+use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -198,7 +199,7 @@ fn unreliable_result_exits_1() {
     let dir = tempfile::tempdir().unwrap();
     let mut text = String::new();
     for i in 0..10_000 {
-        text.push_str(&format!("{} {} 0\n", (i % 100) as f32 * 0.02, (i / 100) as f32 * 0.02));
+        writeln!(text, "{} {} 0", (i % 100) as f32 * 0.02, (i / 100) as f32 * 0.02).unwrap();
     }
     let p = write(dir.path(), "plane.xyz", text.as_bytes());
     let o = dfc(&["register", &p, &p, "--preset", "indoor", "--json"]);

@@ -30,7 +30,7 @@ fn stages(c: &mut Criterion) {
     g.sample_size(20);
     g.throughput(Throughput::Elements(source.len() as u64));
     g.bench_function("ply_read", |b| {
-        b.iter(|| dfc_core::io::ply::parse_ply(black_box(&bytes), &src_path).unwrap())
+        b.iter(|| dfc_core::io::ply::parse_ply(black_box(&bytes), &src_path).unwrap());
     });
     g.bench_function("voxel_down", |b| b.iter(|| voxel_down(black_box(&source), voxel).unwrap()));
 
@@ -40,7 +40,7 @@ fn stages(c: &mut Criterion) {
     let ti = PointIndex::new(&t.points).unwrap();
     g.throughput(Throughput::Elements(s.len() as u64));
     g.bench_function("normals", |b| {
-        b.iter(|| estimate_normals(&s.points, &si, 2.0 * voxel, 30, NormalOrientation::TowardsCentroid))
+        b.iter(|| estimate_normals(&s.points, &si, 2.0 * voxel, 30, NormalOrientation::TowardsCentroid));
     });
     let sn = estimate_normals(&s.points, &si, 2.0 * voxel, 30, NormalOrientation::TowardsCentroid);
     let tn = estimate_normals(&t.points, &ti, 2.0 * voxel, 30, NormalOrientation::TowardsCentroid);
@@ -49,7 +49,7 @@ fn stages(c: &mut Criterion) {
     let tf = compute_fpfh(&t.points, &tn, &ti, 5.0 * voxel, 100);
     let opts = dfc_core::config::MatchingConfig::default().options(0);
     g.bench_function("matching_5000", |b| {
-        b.iter(|| match_features(&s.points, &sf, &t.points, &tf, &opts).unwrap())
+        b.iter(|| match_features(&s.points, &sf, &t.points, &tf, &opts).unwrap());
     });
     let corr = match_features(&s.points, &sf, &t.points, &tf, &opts).unwrap();
 
@@ -57,7 +57,7 @@ fn stages(c: &mut Criterion) {
     let rows: Vec<[f32; 6]> =
         corr.source.iter().zip(&corr.target).map(|(a, b)| [a[0], a[1], a[2], b[0], b[1], b[2]]).collect();
     g.bench_function("knn_graph_6d", |b| {
-        b.iter(|| dfc_core::model::graph::knn_graph(black_box(&rows), 8).unwrap())
+        b.iter(|| dfc_core::model::graph::knn_graph(black_box(&rows), 8).unwrap());
     });
     let tau = 0.1;
     let cp = ConsistencyParams {
@@ -73,26 +73,26 @@ fn stages(c: &mut Criterion) {
     g.bench_function("solver_geometric", |b| b.iter(|| consistency::solve(black_box(&corr), &cp).unwrap()));
     let sp = dfc_core::config::SolverConfig::default().sc2_params(tau);
     g.bench_function("solver_sc2", |b| {
-        b.iter(|| dfc_core::solver::sc2::solve(black_box(&corr), &sp).unwrap())
+        b.iter(|| dfc_core::solver::sc2::solve(black_box(&corr), &sp).unwrap());
     });
     // The learned path (network + solver) on the same real correspondences.
     let mut dfc_config = Config::preset(Preset::Indoor);
     dfc_config.solver.method = Method::Dfc;
     let dfc = Registrar::new(dfc_config).expect("the ONNX Runtime library (scripts/fetch_onnxruntime.sh)");
     g.bench_function("network_and_solver_dfc", |b| {
-        b.iter(|| dfc.solve_correspondences(black_box(&corr), tau).unwrap())
+        b.iter(|| dfc.solve_correspondences(black_box(&corr), tau).unwrap());
     });
     let strided = ConsistencyParams { degree_stride: 4, ..cp };
     g.bench_function("solver_geometric_degree_stride_4", |b| {
-        b.iter(|| consistency::solve(black_box(&corr), &strided).unwrap())
+        b.iter(|| consistency::solve(black_box(&corr), &strided).unwrap());
     });
     let one = ConsistencyParams { num_seeds: 1, ..cp };
     g.bench_function("solver_geometric_1_seed", |b| {
-        b.iter(|| consistency::solve(black_box(&corr), &one).unwrap())
+        b.iter(|| consistency::solve(black_box(&corr), &one).unwrap());
     });
     let single = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
     g.bench_function("solver_geometric_1_thread", |b| {
-        b.iter(|| single.install(|| consistency::solve(black_box(&corr), &cp).unwrap()))
+        b.iter(|| single.install(|| consistency::solve(black_box(&corr), &cp).unwrap()));
     });
     let rp = RansacParams {
         max_iterations: 100_000,
@@ -106,11 +106,13 @@ fn stages(c: &mut Criterion) {
     let w = vec![1.0; 41];
     g.throughput(Throughput::Elements(41));
     g.bench_function("procrustes_41", |b| {
-        b.iter(|| dfc_core::solver::svd::weighted_procrustes(&corr.source, &corr.target, black_box(&idx), &w))
+        b.iter(|| {
+            dfc_core::solver::svd::weighted_procrustes(&corr.source, &corr.target, black_box(&idx), &w)
+        });
     });
     let m: Vec<f32> = (0..41 * 41).map(|i| ((i * 7919) % 101) as f32 / 101.0).collect();
     g.bench_function("principal_vector_41", |b| {
-        b.iter(|| consistency::principal_vector(black_box(&m), 41, 20))
+        b.iter(|| consistency::principal_vector(black_box(&m), 41, 20));
     });
     g.throughput(Throughput::Elements(corr.len() as u64));
     let soa = dfc_core::solver::compatibility::SoaCorrespondences::new(&corr);
@@ -131,7 +133,7 @@ fn stages(c: &mut Criterion) {
                 }
             }
             s
-        })
+        });
     });
 
     let init = consistency::solve(&corr, &cp).unwrap().target_from_source;
@@ -144,7 +146,7 @@ fn stages(c: &mut Criterion) {
     };
     g.throughput(Throughput::Elements(s.len() as u64));
     g.bench_function("icp_point_to_plane", |b| {
-        b.iter(|| icp(&s.points, &t.points, Some(&tn), &ti, &init, &ip))
+        b.iter(|| icp(&s.points, &t.points, Some(&tn), &ti, &init, &ip));
     });
     g.finish();
 
@@ -156,7 +158,7 @@ fn stages(c: &mut Criterion) {
         config.solver.method = method;
         let r = Registrar::new(config).unwrap();
         g.bench_function(format!("demo_pair_{}", method.name()), |b| {
-            b.iter(|| r.register(&source, &target).unwrap())
+            b.iter(|| r.register(&source, &target).unwrap());
         });
     }
     g.finish();
@@ -188,7 +190,7 @@ fn synthetic(n: usize, inlier_ratio: f64, seed: u64) -> dfc_core::Correspondence
     dfc_core::Correspondences::from_points(s, t).unwrap()
 }
 
-/// The solver over the number of correspondences N and of seeds N_S (5 % inliers).
+/// The solver over the number of correspondences N and of seeds `N_S` (5 % inliers).
 fn solver_sweep(c: &mut Criterion) {
     let mut g = c.benchmark_group("solver_sweep");
     g.sample_size(10);
@@ -208,14 +210,14 @@ fn solver_sweep(c: &mut Criterion) {
                 degree_stride: 1,
             };
             g.bench_function(format!("geometric_n{n}_seeds{seeds}"), |b| {
-                b.iter(|| consistency::solve(black_box(&corr), &cp).unwrap())
+                b.iter(|| consistency::solve(black_box(&corr), &cp).unwrap());
             });
         }
         for inliers in [0.01f64, 0.05] {
             let corr = synthetic(n, inliers, 1);
             let sp = dfc_core::config::SolverConfig::default().sc2_params(tau);
             g.bench_function(format!("sc2_n{n}_inliers{}pct", (inliers * 100.0).round()), |b| {
-                b.iter(|| dfc_core::solver::sc2::solve(black_box(&corr), &sp).unwrap())
+                b.iter(|| dfc_core::solver::sc2::solve(black_box(&corr), &sp).unwrap());
             });
         }
         let rp = RansacParams {
@@ -226,7 +228,7 @@ fn solver_sweep(c: &mut Criterion) {
             seed: 0,
         };
         g.bench_function(format!("ransac_n{n}"), |b| {
-            b.iter(|| ransac::solve(black_box(&corr), &rp).unwrap())
+            b.iter(|| ransac::solve(black_box(&corr), &rp).unwrap());
         });
     }
     g.finish();
@@ -234,7 +236,7 @@ fn solver_sweep(c: &mut Criterion) {
 
 /// The DFC path at N = 5000 (the matcher's cap) on the demo pair's scale: the Rust 6-D graph, the
 /// shipped indoor model's ONNX forward (graph included), deep feature matching, and all of it.
-/// Needs the ONNX Runtime library (scripts/fetch_onnxruntime.sh).
+/// Needs the ONNX Runtime library (`scripts/fetch_onnxruntime.sh`).
 fn network(c: &mut Criterion) {
     use dfc_core::model::{Network, graph::knn_graph};
     use dfc_core::solver::dfm::{self, DfmParams, Weighting};
@@ -251,7 +253,7 @@ fn network(c: &mut Criterion) {
     let k = model.graph_k().unwrap_or(16);
     g.bench_function("knn_graph_6d_n5000", |b| b.iter(|| knn_graph(black_box(&rows), k).unwrap()));
     g.bench_function("forward_n5000", |b| {
-        b.iter(|| model.run(black_box(&rows), 0.1, degree(&model, &rows).as_deref()).unwrap())
+        b.iter(|| model.run(black_box(&rows), 0.1, degree(&model, &rows).as_deref()).unwrap());
     });
     for n in [1000usize, 10_000] {
         let c = synthetic(n, 0.05, 3);
@@ -259,7 +261,7 @@ fn network(c: &mut Criterion) {
             c.source.iter().zip(&c.target).map(|(a, b)| [a[0], a[1], a[2], b[0], b[1], b[2]]).collect();
         g.throughput(Throughput::Elements(n as u64));
         g.bench_function(format!("forward_n{n}"), |b| {
-            b.iter(|| model.run(black_box(&r), 0.1, degree(&model, &r).as_deref()).unwrap())
+            b.iter(|| model.run(black_box(&r), 0.1, degree(&model, &r).as_deref()).unwrap());
         });
     }
     g.throughput(Throughput::Elements(5000));
@@ -276,10 +278,10 @@ fn network(c: &mut Criterion) {
     };
     let seeds: Vec<u32> = (0..200).map(|i| i * 25).collect();
     g.bench_function("dfm_seed_similarities_n5000", |b| {
-        b.iter(|| dfm::seed_similarities(black_box(&out.features), 256, &seeds))
+        b.iter(|| dfm::seed_similarities(black_box(&out.features), 256, &seeds));
     });
     g.bench_function("dfm_n5000", |b| {
-        b.iter(|| dfm::solve(black_box(&corr), &out.features, 256, &out.confidence, &p))
+        b.iter(|| dfm::solve(black_box(&corr), &out.features, 256, &out.confidence, &p));
     });
     // DFM as the pipeline runs it: right after a forward (fresh features, caches and cores just
     // used by ONNX Runtime), timing DFM only.
@@ -293,11 +295,11 @@ fn network(c: &mut Criterion) {
                 total += t.elapsed();
             }
             total
-        })
+        });
     });
     let r = Registrar::new(config).unwrap();
     g.bench_function("network_and_solver_n5000", |b| {
-        b.iter(|| r.solve_correspondences(black_box(&corr), 0.1).unwrap())
+        b.iter(|| r.solve_correspondences(black_box(&corr), 0.1).unwrap());
     });
     g.finish();
 }

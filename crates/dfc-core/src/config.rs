@@ -403,7 +403,7 @@ impl Default for ModelConfig {
 pub enum Preset {
     /// RGB-D fragments: voxel 0.05 m, tau 0.10 m.
     Indoor,
-    /// `LiDAR` sweeps: voxel 0.30 m, tau 0.60 m.
+    /// LiDAR sweeps: voxel 0.30 m, tau 0.60 m.
     Outdoor,
     /// Small scanned objects: voxel chosen from the clouds for about 5000 points, tau 2 voxels.
     Object,

@@ -14,7 +14,7 @@
 //!    (the default: seeds, local sets ranked by shared compatible correspondences, principal
 //!    vectors, weighted SVD), its first-order form, the learned DFC path, or RANSAC; then
 //!    [`solver::verify::verify`], which decides `verified`.
-//! 7. [`refine::icp`]: point-to-plane (or point-to-point) ICP from the solver's pose.
+//! 7. [`refine::icp()`]: point-to-plane (or point-to-point) ICP from the solver's pose.
 //! 8. [`metrics`]: rotation / translation errors and registration recall against ground truth.
 //!
 //! # Examples

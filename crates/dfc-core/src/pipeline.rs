@@ -191,7 +191,7 @@ impl Registrar {
         let big = if source.len() >= target.len() { source } else { target };
         let (lo, hi) = big.bounds().ok_or_else(|| Error::InvalidInput("point cloud has no points".into()))?;
         let diag = (0..3).map(|k| f64::from(hi[k] - lo[k]).powi(2)).sum::<f64>().sqrt();
-        if !(diag > 0.0) {
+        if diag.is_nan() || diag <= 0.0 {
             return Err(Error::InvalidInput(
                 "cannot choose a voxel size: all points are identical (give --voxel-size-m)".into(),
             ));

@@ -145,10 +145,10 @@ pub fn with_python_onnxruntime(py: Python<'_>, mut config: Config) -> Config {
             locations.try_iter()?.next().transpose()?.map_or(Ok(String::new()), |x| x.extract())?;
         Ok((!first.is_empty()).then(|| std::path::PathBuf::from(first).join("capi")))
     })();
-    if let Ok(Some(dir)) = found {
-        if dir.is_dir() {
-            config.model.onnxruntime_path = Some(dir);
-        }
+    if let Ok(Some(dir)) = found
+        && dir.is_dir()
+    {
+        config.model.onnxruntime_path = Some(dir);
     }
     config
 }

@@ -4,10 +4,10 @@
 //! I/O and the pipeline's stages on numpy arrays.
 //!
 //! Every function follows the same shape (tokenizers' pattern): while the GIL is held, the
-//! arguments are checked and copied into owned Rust values ([`convert`]); the work then runs in
+//! arguments are checked and copied into owned Rust values (`convert.rs`); the work then runs in
 //! `py.detach(|| ...)`, so other Python threads keep running (and several registrations can run
-//! at once); the result is turned into numpy arrays or a [`registration::PyRegistration`].
-//! Errors map to Python exceptions as [`error`] documents.
+//! at once); the result is turned into numpy arrays or a `Registration` (`registration.rs`).
+//! Errors map to Python exceptions as `error.rs` documents.
 
 #![allow(
     clippy::doc_markdown,

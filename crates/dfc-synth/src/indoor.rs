@@ -39,31 +39,31 @@ use crate::scene::{Scene, SceneBuilder};
 use crate::stats::{OVERLAP_RADIUS_VOXELS, overlap_of_downsampled};
 use crate::{RawPair, gauss, pair_seed};
 
-/// Settings of the indoor generator (defaults in brackets).
+/// Settings of the indoor generator; each field gives its default.
 #[derive(Debug, Clone, PartialEq)]
 pub struct IndoorParams {
-    /// Depth frames fused per fragment [50].
+    /// Depth frames fused per fragment (default 50).
     pub frames_per_fragment: usize,
-    /// One ray every this many pixels in each direction [8]: 80x60 rays per frame.
+    /// One ray every this many pixels in each direction (default 8): 80x60 rays per frame.
     pub pixel_stride: usize,
-    /// Image width and height, pixels [640, 480].
+    /// Image width and height, pixels (default [640, 480]).
     pub image_px: [usize; 2],
-    /// Focal length, pixels [525].
+    /// Focal length, pixels (default 525).
     pub focal_px: f64,
-    /// Valid depth range, metres [0.3, 4.0].
+    /// Valid depth range, metres (default [0.3, 4.0]).
     pub depth_range_m: [f64; 2],
-    /// Voxel of the fused fragment, metres [0.02].
+    /// Voxel of the fused fragment, metres (default 0.02).
     pub fusion_voxel_m: f64,
-    /// Frame rate of the trajectory, frames per second [30].
+    /// Frame rate of the trajectory, frames per second (default 30).
     pub fps: f64,
-    /// Offsets between the two fragments are tried in steps of this many frames [10].
+    /// Offsets between the two fragments are tried in steps of this many frames (default 10).
     pub search_step_frames: usize,
-    /// Largest offset tried, frames [450].
+    /// Largest offset tried, frames (default 450).
     pub max_offset_frames: usize,
-    /// Fewest points a fragment may have after the 5 cm voxel [2500]; real 3DMatch fragments
+    /// Fewest points a fragment may have after the 5 cm voxel (default 2500); real 3DMatch fragments
     /// have about 5000 (fragments that mostly see a window or a close wall are skipped).
     pub min_points: usize,
-    /// Radius of the TSDF-like smoothing of noisy fragments, metres [0.03]; 0 turns it off.
+    /// Radius of the TSDF-like smoothing of noisy fragments, metres (default 0.03); 0 turns it off.
     pub smoothing_radius_m: f64,
 }
 

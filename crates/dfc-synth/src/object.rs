@@ -21,16 +21,16 @@ use crate::math::{add, cross, dot, from_columns, normalize, scale, sub};
 use crate::scene::{Material, Primitive, Scene, Shape};
 use crate::{RawPair, gauss, pair_seed, random_motion};
 
-/// Settings of the object generator (defaults in brackets).
+/// Settings of the object generator; each field gives its default.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ObjectParams {
-    /// Largest side of the object's bounding box, metres [0.15, the bunny's size].
+    /// Largest side of the object's bounding box, metres (default 0.15, the bunny's size).
     pub size_m: f64,
-    /// Ray spacing at the object, metres [0.0008].
+    /// Ray spacing at the object, metres (default 0.0008).
     pub ray_spacing_m: f64,
-    /// Azimuth difference between the two views of a pair, degrees [30, 90].
+    /// Azimuth difference between the two views of a pair, degrees (default [30, 90]).
     pub view_step_deg: [f64; 2],
-    /// Range noise sigma, metres [0.0001].
+    /// Range noise sigma, metres (default 0.0001).
     pub range_sigma_m: f64,
 }
 

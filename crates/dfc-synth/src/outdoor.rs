@@ -24,20 +24,20 @@ use crate::math::{V3, add, dot, from_columns, mat_mul, mat_vec, normalize, rot_z
 use crate::scene::{Material, Scene, SceneBuilder};
 use crate::{RawPair, gauss, pair_seed};
 
-/// Settings of the outdoor generator (defaults in brackets).
+/// Settings of the outdoor generator; each field gives its default.
 #[derive(Debug, Clone, PartialEq)]
 pub struct OutdoorParams {
-    /// Horizontal resolution, degrees [0.18].
+    /// Horizontal resolution, degrees (default 0.18).
     pub azimuth_step_deg: f64,
-    /// Valid range, metres [2.5, 120].
+    /// Valid range, metres (default [2.5, 120]).
     pub range_m: [f64; 2],
-    /// Sensor height above the road, metres [1.73].
+    /// Sensor height above the road, metres (default 1.73).
     pub sensor_height_m: f64,
-    /// Distance between the two sweeps of a pair, metres [10, 20].
+    /// Distance between the two sweeps of a pair, metres (default [10, 20]).
     pub distance_m: [f64; 2],
-    /// Range noise sigma, metres [0.02].
+    /// Range noise sigma, metres (default 0.02).
     pub range_sigma_m: f64,
-    /// Probability of a random missing return [0.02].
+    /// Probability of a random missing return (default 0.02).
     pub dropout: f64,
 }
 

@@ -78,5 +78,5 @@ pub fn run(cli: &Cli, args: &SolveArgs) -> Result<u8> {
             println!("against ground truth: RE {:.3} deg, TE {:.4} m", e.rotation_deg, e.translation_m);
         }
     }
-    Ok(if outcome.verified { 0 } else { 1 })
+    Ok(u8::from(!outcome.verified)) // 0: verified, 1: no reliable transform
 }

@@ -109,7 +109,7 @@ pub fn parse_npy_matrix(bytes: &[u8], path: &Path, cols: usize) -> Result<(usize
 /// Encodes a row-major `(rows, cols)` float32 array as an NPY (version 1.0) file.
 #[must_use]
 pub fn encode_npy_f32(values: &[f32], cols: usize) -> Vec<u8> {
-    let rows = if cols == 0 { 0 } else { values.len() / cols };
+    let rows = values.len().checked_div(cols).unwrap_or(0);
     let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({rows}, {cols}), }}");
     // Magic (6) + version (2) + length (2) + header + '\n' is padded to a multiple of 64.
     while (10 + header.len() + 1) % 64 != 0 {

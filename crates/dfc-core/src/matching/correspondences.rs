@@ -154,7 +154,7 @@ fn ranked_pairs(
                 };
                 pairs.select_nth_unstable_by(options.max_correspondences - 1, by_ratio);
                 pairs.truncate(options.max_correspondences);
-                pairs.sort_by(|a, b| (a.0, a.1).cmp(&(b.0, b.1)));
+                pairs.sort_by_key(|a| (a.0, a.1));
             }
             Selection::Random => {
                 let keep = subsample_indices(pairs.len(), options.max_correspondences, options.seed);

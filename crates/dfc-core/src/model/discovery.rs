@@ -21,7 +21,9 @@ fn is_runtime_name(name: &str) -> bool {
     if cfg!(target_os = "windows") {
         name.eq_ignore_ascii_case("onnxruntime.dll")
     } else if cfg!(target_os = "macos") {
-        name.starts_with("libonnxruntime") && name.ends_with(".dylib") && !name.contains("providers")
+        name.starts_with("libonnxruntime")
+            && Path::new(name).extension().is_some_and(|e| e.eq_ignore_ascii_case("dylib"))
+            && !name.contains("providers")
     } else {
         name.starts_with("libonnxruntime.so")
     }
@@ -32,7 +34,7 @@ fn is_runtime_name(name: &str) -> bool {
 fn find_in_dir(dir: &Path) -> Option<PathBuf> {
     let mut found: Vec<PathBuf> = std::fs::read_dir(dir)
         .ok()?
-        .filter_map(|e| e.ok())
+        .filter_map(Result::ok)
         .map(|e| e.path())
         .filter(|p| p.is_file() && p.file_name().and_then(|n| n.to_str()).is_some_and(is_runtime_name))
         .collect();

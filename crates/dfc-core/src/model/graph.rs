@@ -65,7 +65,7 @@ mod tests {
     fn matches_brute_force() {
         let mut s = 12345u64;
         let mut r = || {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s = s.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
             ((s >> 33) as f32 / (1u64 << 31) as f32) * 4.0 - 2.0
         };
         let rows: Vec<[f32; 6]> = (0..700).map(|_| [r(), r(), r(), r(), r(), r()]).collect();

@@ -144,7 +144,7 @@ impl OnnxModel {
     /// Runs the network on N correspondences (rows `x y z x' y' z'`) at inlier threshold `tau_m`.
     /// `degree`: for a model that [takes it](Self::takes_degree), the spatial-compatibility degree
     /// of every correspondence with sigma = tau (`compatibility_degree` in
-    /// models/train/dfc_train/network.py; the pipeline computes it with the solver's kernel).
+    /// `models/train/dfc_train/network.py`; the pipeline computes it with the solver's kernel).
     ///
     /// # Errors
     /// [`Error::Model`] naming the model if it rejects the inputs or its outputs have unexpected
@@ -223,7 +223,7 @@ mod tests {
     use super::*;
 
     /// Needs the runtime library: `scripts/fetch_onnxruntime.sh` (run by `.ci/run`) puts it in
-    /// third_party/onnxruntime/.
+    /// `third_party/onnxruntime/`.
     #[test]
     fn runtime_loads_and_a_bad_model_is_a_clear_error() {
         let lib = crate::model::find_onnxruntime(None).expect("run scripts/fetch_onnxruntime.sh first");

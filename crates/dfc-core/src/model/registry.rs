@@ -115,10 +115,10 @@ impl Network {
     /// [`Error::Runtime`] if the library cannot be found; [`Error::Io`] for a missing explicit model.
     pub fn new(config: &ModelConfig) -> Result<Self> {
         let library = find_onnxruntime(config.onnxruntime_path.as_deref())?;
-        if let Some(p) = &config.path {
-            if !p.is_file() {
-                return Err(Error::io(p, std::io::Error::from(std::io::ErrorKind::NotFound)));
-            }
+        if let Some(p) = &config.path
+            && !p.is_file()
+        {
+            return Err(Error::io(p, std::io::Error::from(std::io::ErrorKind::NotFound)));
         }
         let threads = if config.threads == 0 { rayon::current_num_threads() } else { config.threads };
         Ok(Self { library, explicit: config.path.clone(), threads })

@@ -175,11 +175,11 @@ pub(crate) fn symmetric_matrix(local: &[u32], f: impl Fn(u32, u32) -> f32) -> Ve
 /// The `k` largest positive entries of `row` as `(value, index)`, unordered; among equal values
 /// the lower index wins. One pass with a small buffer: far cheaper than sorting the row.
 pub fn top_k(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) {
+    const W: usize = 8;
     top.clear();
     if k == 0 {
         return;
     }
-    const W: usize = 8;
     if row.len() / W >= 4 * k {
         top_k_by_threshold(row, k, top);
         return;

@@ -37,7 +37,7 @@ pub enum Weighting {
 /// Parameters of deep feature matching.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DfmParams {
-    /// Seeds, N_S (200 in the paper).
+    /// Seeds, `N_S` (200 in the paper).
     pub num_seeds: usize,
     /// Feature-space neighbours per seed (40).
     pub k: usize,
@@ -103,6 +103,7 @@ pub fn solve_traced(
     confidence: &[f32],
     p: &DfmParams,
 ) -> Option<(SolverResult, DfmTrace)> {
+    type PerSeed = (Vec<u32>, Vec<f64>, Option<Transform>, usize, f64);
     let n = c.len();
     if n < 3 || confidence.len() != n || features.len() != n * dim || dim == 0 {
         return None;
@@ -116,7 +117,6 @@ pub fn solve_traced(
     // Seeds x all similarities, blocked (see `seed_similarities`): row r holds f_{seeds[r]} . f_j.
     let sims = seed_similarities(features, dim, &seeds);
 
-    type PerSeed = (Vec<u32>, Vec<f64>, Option<Transform>, usize, f64);
     let per_seed: Vec<PerSeed> = seeds
         .par_iter()
         .enumerate()
@@ -200,7 +200,7 @@ pub fn solve_traced(
 
 /// `f_{seeds[r]} . f_j` for every seed r and correspondence j (row-major `seeds.len() x N`).
 ///
-/// Tiles of [`TILE`] feature rows run in parallel. Each tile is transposed (dimension-major,
+/// Tiles of `TILE` (64) feature rows run in parallel. Each tile is transposed (dimension-major,
 /// 64 KB at 256 dimensions), so that one vector holds one dimension of 16 rows: a block of four
 /// seeds x 64 rows then keeps its 256 sums in 16 accumulators, and every step is a broadcast
 /// of one seed value times one loaded vector of rows (no horizontal sums). Each product is

@@ -33,6 +33,9 @@ pub struct RansacParams {
     pub seed: u64,
 }
 
+/// The best hypothesis so far: (inlier count, score, iteration, transform).
+type Best = Option<(usize, f64, usize, Transform)>;
+
 const CHUNK: usize = 1024;
 const CHUNKS_PER_BATCH: usize = 16;
 
@@ -44,7 +47,7 @@ pub fn solve(c: &Correspondences, p: &RansacParams) -> Option<SolverResult> {
         return None;
     }
     let ratio2 = (p.edge_ratio * p.edge_ratio) as f32;
-    let mut best: Option<(usize, f64, usize, Transform)> = None; // (count, score, iteration, T)
+    let mut best: Best = None;
     let mut needed = p.max_iterations;
     let mut scored = 0usize;
     let mut chunk = 0usize;
@@ -52,12 +55,12 @@ pub fn solve(c: &Correspondences, p: &RansacParams) -> Option<SolverResult> {
         let batch: Vec<usize> =
             (chunk..chunk + CHUNKS_PER_BATCH).filter(|&b| b * CHUNK < p.max_iterations).collect();
         chunk += CHUNKS_PER_BATCH;
-        let results: Vec<(Option<(usize, f64, usize, Transform)>, usize)> = batch
+        let results: Vec<(Best, usize)> = batch
             .par_iter()
             .map(|&b| {
                 let mut rng = ChaCha8Rng::seed_from_u64(p.seed);
                 rng.set_stream(b as u64);
-                let mut local: Option<(usize, f64, usize, Transform)> = None;
+                let mut local: Best = None;
                 let mut evaluated = 0usize;
                 let end = ((b + 1) * CHUNK).min(p.max_iterations);
                 for it in (b * CHUNK)..end {

@@ -428,7 +428,7 @@ mod tests {
     fn popcount_kernels_agree() {
         let mut state = 7u64;
         let mut next = || {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            state = state.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
             state
         };
         for len in [0usize, 1, 7, 8, 9, 63, 64, 79, 200] {
