@@ -6,7 +6,7 @@ use dfc_core::geometry::Transform;
 use dfc_core::io::sequence::read_sequence_tsv;
 use dfc_core::metrics::trajectory_error;
 use dfc_core::multiway::{EdgeStatus, build_map, register_pairs};
-use dfc_core::{Config, PointCloud, Registrar};
+use dfc_core::{Config, PointCloud, Preset, Registrar};
 
 fn sequence() -> (Vec<PointCloud>, Vec<String>, Vec<Transform>) {
     let seq = read_sequence_tsv(&dfc_tests::data("multiway/redkitchen4/sequence.tsv")).unwrap();
@@ -19,7 +19,7 @@ fn sequence() -> (Vec<PointCloud>, Vec<String>, Vec<Transform>) {
 }
 
 fn registrar() -> Registrar {
-    Registrar::new(Config::preset("indoor").unwrap()).unwrap()
+    Registrar::new(Config::preset(Preset::Indoor)).unwrap()
 }
 
 #[test]

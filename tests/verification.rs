@@ -2,7 +2,7 @@
 //! same turned by 180 degrees aligns with full fitness either way, so no answer can be trusted.
 
 use dfc_core::config::Method;
-use dfc_core::{Config, Correspondences, PointCloud, Registrar, Transform};
+use dfc_core::{Config, Correspondences, PointCloud, Preset, Registrar, Transform};
 
 /// A 6 m x 4 m x 2.5 m room centred on the origin, symmetric under a half turn about the z
 /// axis: wavy floor and walls (cosines of even order in x, y), and two identical boxes placed
@@ -62,7 +62,7 @@ fn symmetric_room() -> Vec<[f32; 3]> {
 }
 
 fn config(method: Method) -> Config {
-    let mut c = Config::preset("indoor").unwrap();
+    let mut c = Config::preset(Preset::Indoor);
     c.solver.method = method;
     c
 }
@@ -99,7 +99,7 @@ fn two_pose_correspondences(
 ) -> Correspondences {
     let mut state = 12345u64;
     let mut rnd = move || {
-        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        state = state.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
         ((state >> 40) as f32) / (1u64 << 24) as f32
     };
     let mut src = Vec::with_capacity(n);

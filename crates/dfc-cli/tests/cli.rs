@@ -1,5 +1,6 @@
 //! The real `dfc` binary, run in a temporary folder: outputs, exit codes, and bad input.
 
+use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -60,6 +61,12 @@ fn method_dfc_errors_name_the_model() {
     let o = dfc(&["register", &good, &good, "--method", "dfc", "--model", &bogus]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("bogus.onnx") && !stderr(&o).contains("panicked"), "{}", stderr(&o));
+    // A library file that is not one: exit 2, naming it.
+    let lib = write(dir.path(), "libonnxruntime.so", b"not a library");
+    let o = dfc(&["register", &good, &good, "--method", "dfc", "--onnxruntime", &lib]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("ONNX Runtime: cannot load the library"), "{}", stderr(&o));
+    assert!(stderr(&o).contains(&lib) && !stderr(&o).contains("panicked"), "{}", stderr(&o));
     let o = dfc(&["register", &good, &good, "--method", "dfc", "--onnxruntime", "/nonexistent/ort"]);
     // An explicit library path that does not exist falls through to the other places; the
     // repository's third_party copy is found, so this still registers.
@@ -192,7 +199,7 @@ fn unreliable_result_exits_1() {
     let dir = tempfile::tempdir().unwrap();
     let mut text = String::new();
     for i in 0..10_000 {
-        text.push_str(&format!("{} {} 0\n", (i % 100) as f32 * 0.02, (i / 100) as f32 * 0.02));
+        writeln!(text, "{} {} 0", (i % 100) as f32 * 0.02, (i / 100) as f32 * 0.02).unwrap();
     }
     let p = write(dir.path(), "plane.xyz", text.as_bytes());
     let o = dfc(&["register", &p, &p, "--preset", "indoor", "--json"]);
@@ -208,6 +215,24 @@ fn config_prints_toml_that_reads_back() {
     assert_eq!(o.status.code(), Some(0));
     let c = dfc_core::Config::from_toml(&stdout(&o)).unwrap();
     assert_eq!(c.preprocess.voxel_size_m, Some(0.3));
+}
+
+#[test]
+fn methods_and_presets_are_checked_naming_the_valid_ones() {
+    let o = dfc(&["config", "--method", " ransac", "--preset", "object"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let c = dfc_core::Config::from_toml(&stdout(&o)).unwrap();
+    assert_eq!(c.solver.method, dfc_core::Method::Ransac);
+    assert_eq!(c.preprocess.auto_voxel_target_points, 5000);
+    for (bad, want) in [
+        (vec!["config", "--method", "icp"], "`geometric`, `sc2`, `ransac` or `dfc`"),
+        (vec!["eval", "pairs.tsv", "--methods", "sc2,icp"], "`geometric`, `sc2`, `ransac` or `dfc`"),
+        (vec!["config", "--preset", "underwater"], "indoor, outdoor, object"),
+    ] {
+        let o = dfc(&bad);
+        assert_eq!(o.status.code(), Some(2), "{bad:?}: {}", stderr(&o));
+        assert!(stderr(&o).contains(want), "{bad:?}: {}", stderr(&o));
+    }
 }
 
 #[test]

@@ -145,8 +145,8 @@ mod tests {
             .map(|k| {
                 Transform::from_axis_angle(
                     [0.0, 0.0, 1.0],
-                    0.3 * k as f64,
-                    [k as f64, (k * k) as f64 * 0.1, 0.0],
+                    0.3 * f64::from(k),
+                    [f64::from(k), f64::from(k * k) * 0.1, 0.0],
                 )
             })
             .collect();

@@ -4,11 +4,11 @@
 //! I/O and the pipeline's stages on numpy arrays.
 //!
 //! Every function follows the same shape (tokenizers' pattern): while the GIL is held, the
-//! arguments are checked and copied into owned Rust values ([`convert`]); the work then runs in
+//! arguments are checked and copied into owned Rust values (`convert.rs`); the work then runs in
 //! `py.detach(|| ...)`, so other Python threads keep running (and several registrations can run
-//! at once); the result is turned into numpy arrays, a [`registration::PyRegistration`] or a
-//! [`multiway::PyMultiway`].
-//! Errors map to Python exceptions as [`error`] documents.
+//! at once); the result is turned into numpy arrays, a `Registration` (`registration.rs`) or a
+//! `Multiway` (`multiway.rs`).
+//! Errors map to Python exceptions as `error.rs` documents.
 
 #![allow(
     clippy::doc_markdown,
@@ -36,7 +36,7 @@ use pyo3::prelude::*;
 
 use crate::config::{PyConfig, apply_model, build_config, with_python_onnxruntime};
 use crate::convert::{points_arg, points_out, positive};
-use crate::error::{Context, DfcError, to_py};
+use crate::error::{Context, DfcError, ModelError, OnnxRuntimeError, to_py};
 use crate::multiway::{PyMultiway, register_multiway_clouds};
 use crate::registration::PyRegistration;
 
@@ -180,7 +180,7 @@ fn register(
     model: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PyRegistration> {
     let mut config = build_config(preset, voxel_size_m, None, method, refine, seed)?;
-    apply_model(&mut config, model, method)?;
+    apply_model(&mut config, model, method.is_some())?;
     let config = with_python_onnxruntime(py, config);
     let registrar = Registrar::new(config).map_err(|e| to_py(e, Context::Data))?;
     register_clouds(py, &registrar, source, target)
@@ -202,7 +202,7 @@ fn register_correspondences(
     model: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PyRegistration> {
     let mut config = build_config(preset, None, inlier_threshold_m, method, true, seed)?;
-    apply_model(&mut config, model, method)?;
+    apply_model(&mut config, model, method.is_some())?;
     let config = with_python_onnxruntime(py, config);
     let registrar = Registrar::new(config).map_err(|e| to_py(e, Context::Data))?;
     register_corr(py, &registrar, source_points, target_points, inlier_threshold_m)
@@ -228,7 +228,7 @@ fn register_multiway(
     model: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PyMultiway> {
     let mut config = build_config(preset, voxel_size_m, None, method, refine, seed)?;
-    apply_model(&mut config, model, method)?;
+    apply_model(&mut config, model, method.is_some())?;
     let config = with_python_onnxruntime(py, config);
     let registrar = Registrar::new(config).map_err(|e| to_py(e, Context::Data))?;
     register_multiway_clouds(py, &registrar, clouds, names)
@@ -286,6 +286,8 @@ fn write_ply(
 fn _dfc(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add("DfcError", m.py().get_type::<DfcError>())?;
+    m.add("ModelError", m.py().get_type::<ModelError>())?;
+    m.add("OnnxRuntimeError", m.py().get_type::<OnnxRuntimeError>())?;
     m.add_class::<PyConfig>()?;
     m.add_class::<PyRegistrar>()?;
     m.add_class::<PyRegistration>()?;

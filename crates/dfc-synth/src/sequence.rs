@@ -77,7 +77,7 @@ pub struct SequenceOptions {
     pub seed: u64,
     /// Number of fragments, at least 2.
     pub fragments: usize,
-    /// Depth frames fused per fragment [15], spread evenly over the fragment's part of the walk.
+    /// Depth frames fused per fragment (default 15), spread evenly over the fragment's part of the walk.
     pub frames_per_fragment: usize,
     /// Sensor noise, quantisation and random dropouts on [true].
     pub noise: bool,

@@ -21,7 +21,9 @@ fn is_runtime_name(name: &str) -> bool {
     if cfg!(target_os = "windows") {
         name.eq_ignore_ascii_case("onnxruntime.dll")
     } else if cfg!(target_os = "macos") {
-        name.starts_with("libonnxruntime") && name.ends_with(".dylib") && !name.contains("providers")
+        name.starts_with("libonnxruntime")
+            && Path::new(name).extension().is_some_and(|e| e.eq_ignore_ascii_case("dylib"))
+            && !name.contains("providers")
     } else {
         name.starts_with("libonnxruntime.so")
     }
@@ -32,7 +34,7 @@ fn is_runtime_name(name: &str) -> bool {
 fn find_in_dir(dir: &Path) -> Option<PathBuf> {
     let mut found: Vec<PathBuf> = std::fs::read_dir(dir)
         .ok()?
-        .filter_map(|e| e.ok())
+        .filter_map(Result::ok)
         .map(|e| e.path())
         .filter(|p| p.is_file() && p.file_name().and_then(|n| n.to_str()).is_some_and(is_runtime_name))
         .collect();
@@ -122,7 +124,7 @@ fn fixed_places(explicit: Option<&Path>) -> Vec<(String, PathBuf)> {
 /// only if no earlier place has the library.
 ///
 /// # Errors
-/// [`Error::Config`] listing every place tried and how to get the library.
+/// [`Error::Runtime`] listing every place tried and how to get the library.
 pub fn find_onnxruntime(explicit: Option<&Path>) -> Result<PathBuf> {
     let mut places = fixed_places(explicit);
     if let Some(found) = places.iter().find_map(|(_, p)| resolve(p)) {
@@ -135,8 +137,8 @@ pub fn find_onnxruntime(explicit: Option<&Path>) -> Result<PathBuf> {
         places.push(place);
     }
     let tried: Vec<String> = places.iter().map(|(label, p)| format!("{label} ({})", p.display())).collect();
-    Err(Error::Config(format!(
-        "the ONNX Runtime library (1.32) was not found; tried: {}. Get it with `scripts/fetch_onnxruntime.sh` (from the onnxruntime wheel on PyPI), or `pip install onnxruntime==1.32.0`, or set ORT_DYLIB_PATH",
+    Err(Error::Runtime(format!(
+        "the library (1.32) was not found; tried: {}. Get it with `scripts/fetch_onnxruntime.sh` (from the onnxruntime wheel on PyPI), or `pip install onnxruntime==1.32.0`, or set ORT_DYLIB_PATH",
         tried.join("; ")
     )))
 }
@@ -177,6 +179,7 @@ mod tests {
         // The test binary lives in this checkout's target/, so the repository is found.
         assert!(places.iter().any(|(l, _)| l.contains("third_party")));
         if let Err(e) = find_onnxruntime(Some(&missing)) {
+            assert!(matches!(e, Error::Runtime(_)), "{e:?}");
             let msg = e.to_string();
             assert!(msg.contains("nothing-here") && msg.contains("fetch_onnxruntime.sh"), "{msg}");
         }

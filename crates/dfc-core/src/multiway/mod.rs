@@ -425,7 +425,9 @@ pub fn register_pairs(
         return Err(Error::InvalidInput(format!("multiway registration needs at least two clouds, got {n}")));
     }
     let label = |k: usize| names.get(k).cloned().unwrap_or_else(|| format!("fragment {k}"));
-    let largest = clouds.iter().max_by_key(|c| c.len()).expect("n >= 2");
+    let Some(largest) = clouds.iter().max_by_key(|c| c.len()) else {
+        return Err(Error::InvalidInput("no clouds".into()));
+    };
     let (voxel, _) = registrar.voxel_size(largest, largest)?;
     let described: Vec<Described> = clouds
         .par_iter()

@@ -13,13 +13,17 @@ Many fragments of one scene in, one ``world_from_fragment`` per fragment out (th
 fragment's frame is the world): ``dfc.register_multiway([cloud0, cloud1, ...], preset="indoor")``.
 
 Every call releases the GIL while it works. Bad arrays and options raise ``ValueError``, file
-problems ``OSError``, other failures ``dfc.DfcError``.
+problems ``OSError``, a model that cannot be used ``dfc.ModelError``, a missing or failing ONNX
+Runtime library ``dfc.OnnxRuntimeError`` (both subclasses of ``dfc.DfcError``), other failures
+``dfc.DfcError``.
 """
 
 from dfc._dfc import (
     Config,
     DfcError,
     Multiway,
+    ModelError,
+    OnnxRuntimeError,
     Registrar,
     Registration,
     __version__,
@@ -39,6 +43,8 @@ __all__ = [
     "Config",
     "DfcError",
     "Multiway",
+    "ModelError",
+    "OnnxRuntimeError",
     "Registrar",
     "Registration",
     "__version__",
