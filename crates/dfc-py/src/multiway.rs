@@ -107,6 +107,7 @@ fn timings_dict<'py>(py: Python<'py>, t: &MultiwayTimings) -> PyResult<Bound<'py
         ("describe", t.describe_ms),
         ("pairwise", t.pairwise_ms),
         ("graph", t.graph_ms),
+        ("optimize", t.optimize_ms),
         ("refine", t.refine_ms),
         ("total", t.total_ms),
     ] {
@@ -213,6 +214,7 @@ impl PyMultiway {
                 describe_ms: get(&t, "describe")?,
                 pairwise_ms: get(&t, "pairwise")?,
                 graph_ms: get(&t, "graph")?,
+                optimize_ms: get(&t, "optimize")?,
                 refine_ms: get(&t, "refine")?,
                 total_ms: get(&t, "total")?,
             },

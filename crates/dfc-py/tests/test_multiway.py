@@ -100,7 +100,7 @@ def test_result_fields(sequence, result):
             assert e["weight"] is not None
         assert e["target_from_source"].shape == (4, 4) and e["target_from_source"].dtype == np.float64
     assert result.inlier_threshold_m > result.voxel_size_m > 0
-    assert set(result.timings_ms) == {"describe", "pairwise", "graph", "refine", "total"}
+    assert set(result.timings_ms) == {"describe", "pairwise", "graph", "optimize", "refine", "total"}
     assert result.timings_ms["total"] >= result.timings_ms["pairwise"] > 0
     assert repr(result).startswith(f"Multiway(fragments={k}, registered={k}, pairs={len(result.edges)}")
 
@@ -116,7 +116,7 @@ def test_to_dict_is_json_with_the_cli_fields(result):
     assert d["kept"] == sum(e["status"] == "kept" for e in result.edges)
     assert d["unregistered"] == []
     assert d["edges"][0]["target"] == result.names[result.edges[0]["target"]]
-    assert set(d["timings_ms"]) == {"describe", "pairwise", "graph", "refine", "total"}
+    assert set(d["timings_ms"]) == {"describe", "pairwise", "graph", "optimize", "refine", "total"}
 
 
 def test_pickles_exactly(result):

@@ -147,6 +147,7 @@ pub fn run(cli: &Cli, args: &MultiwayArgs) -> Result<u8> {
                 "describe": round(m.timings.describe_ms),
                 "pairwise": round(m.timings.pairwise_ms),
                 "graph": round(m.timings.graph_ms),
+                "optimize": round(m.timings.optimize_ms),
                 "refine": round(m.timings.refine_ms),
                 "total": round(m.timings.total_ms),
             },
@@ -178,12 +179,13 @@ pub fn run(cli: &Cli, args: &MultiwayArgs) -> Result<u8> {
             m.inlier_threshold_m
         );
         println!(
-            "time {:.0} ms (load {:.0}, describe {:.0}, pairwise {:.0}, pose graph {:.1}, refine {:.0})",
+            "time {:.0} ms (load {:.0}, describe {:.0}, pairwise {:.0}, pose graph {:.1} (optimisation {:.1}), refine {:.0})",
             m.timings.total_ms + load_ms,
             load_ms,
             m.timings.describe_ms,
             m.timings.pairwise_ms,
             m.timings.graph_ms,
+            m.timings.optimize_ms,
             m.timings.refine_ms
         );
         if let Some(e) = error {

@@ -84,8 +84,11 @@ pub struct MultiwayTimings {
     pub describe_ms: f64,
     /// Registering every pair.
     pub pairwise_ms: f64,
-    /// Edge selection and the pose graph.
+    /// Edge selection (the triangle test), information matrices and the pose graph.
     pub graph_ms: f64,
+    /// Of `graph_ms`, the two Levenberg-Marquardt optimisations alone.
+    #[serde(default)]
+    pub optimize_ms: f64,
     /// The final refinement (its ICP and its optimisation).
     pub refine_ms: f64,
     /// Everything.
@@ -498,6 +501,7 @@ pub fn build_map(registrar: &Registrar, clouds: &[PointCloud], pairs: &Pairs) ->
         })
         .collect();
     let mut graph_iterations = 0;
+    let mut optimize_ms = 0.0;
     let mut in_graph = trusted.clone();
     for pass in 0..2 {
         let connected = reachable(
@@ -519,7 +523,9 @@ pub fn build_map(registrar: &Registrar, clouds: &[PointCloud], pairs: &Pairs) ->
         }
         let mean_points = edges.iter().map(|e| e.information[5][5]).sum::<f64>() / edges.len() as f64;
         let mu = (params.line_process_taus * tau).powi(2) * mean_points;
+        let t_opt = Instant::now();
         let out = optimize(&mut poses, &edges, 0, mu, params.max_iterations);
+        optimize_ms += ms(t_opt);
         graph_iterations += out.iterations;
         for (&k, &w) in in_graph.iter().zip(&out.weights) {
             reports[k].weight = Some(w);
@@ -554,6 +560,6 @@ pub fn build_map(registrar: &Registrar, clouds: &[PointCloud], pairs: &Pairs) ->
         voxel_size_m: voxel,
         inlier_threshold_m: tau,
         graph_iterations,
-        timings: MultiwayTimings { graph_ms, refine_ms, ..MultiwayTimings::default() },
+        timings: MultiwayTimings { graph_ms, optimize_ms, refine_ms, ..MultiwayTimings::default() },
     })
 }
