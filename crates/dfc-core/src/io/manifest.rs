@@ -87,45 +87,60 @@ pub(crate) fn parse_transform(text: &str, what: &str, line: usize, path: &Path) 
     Ok(t)
 }
 
-/// Reads a `pairs.tsv` manifest.
+/// The data rows of a tab-separated file whose first line must be `header`: per row, its line
+/// number and its fields (as many as the header's). Blank lines and lines starting with `#` are
+/// skipped.
 ///
 /// # Errors
-/// [`Error::Io`] if it cannot be read, [`Error::Format`] naming the line of a malformed row.
-pub fn read_pairs_tsv(path: &Path) -> Result<Vec<PairSpec>> {
+/// [`Error::Io`] if the file cannot be read, [`Error::Format`] for another header or a row with
+/// another number of fields (naming its line).
+pub(crate) fn read_tsv(path: &Path, header: &str) -> Result<Vec<(usize, Vec<String>)>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    let base = path.parent().unwrap_or_else(|| Path::new("."));
     let mut lines = text.lines().enumerate();
-    let header: Vec<&str> =
+    let found: Vec<&str> =
         lines.next().map(|(_, l)| l.split('\t').map(str::trim).collect()).unwrap_or_default();
-    let want: Vec<&str> = PAIRS_HEADER.split('\t').collect();
-    if header != want {
+    let want: Vec<&str> = header.split('\t').collect();
+    if found != want {
         return Err(Error::format(
             path,
-            format!("the header line must be the 8 tab-separated columns `{}`", want.join(" ")),
+            format!("the header line must be the {} tab-separated columns `{}`", want.len(), want.join(" ")),
         ));
     }
-    let mut pairs = Vec::new();
+    let mut rows = Vec::new();
     for (i, line) in lines {
         let n = i + 1;
         if line.trim().is_empty() || line.starts_with('#') {
             continue;
         }
-        let f: Vec<&str> = line.split('\t').collect();
-        if f.len() != 8 {
+        let f: Vec<String> = line.split('\t').map(str::to_string).collect();
+        if f.len() != want.len() {
             return Err(Error::format(
                 path,
-                format!("line {n}: {} tab-separated fields, expected 8", f.len()),
+                format!("line {n}: {} tab-separated fields, expected {}", f.len(), want.len()),
             ));
         }
+        rows.push((n, f));
+    }
+    Ok(rows)
+}
+
+/// Reads a `pairs.tsv` manifest.
+///
+/// # Errors
+/// [`Error::Io`] if it cannot be read, [`Error::Format`] naming the line of a malformed row.
+pub fn read_pairs_tsv(path: &Path) -> Result<Vec<PairSpec>> {
+    let base = path.parent().unwrap_or_else(|| Path::new("."));
+    let mut pairs = Vec::new();
+    for (n, f) in read_tsv(path, PAIRS_HEADER)? {
         pairs.push(PairSpec {
             name: f[0].trim().to_string(),
             dataset: f[1].trim().to_string(),
             source: base.join(f[2].trim()),
             target: base.join(f[3].trim()),
-            re_max_deg: parse_f64(f[4], "re_max_deg", n, path)?,
-            te_max_m: parse_f64(f[5], "te_max_m", n, path)?,
-            voxel_m: parse_f64(f[6], "voxel_m", n, path)?,
-            target_from_source: parse_matrix(f[7], n, path)?,
+            re_max_deg: parse_f64(&f[4], "re_max_deg", n, path)?,
+            te_max_m: parse_f64(&f[5], "te_max_m", n, path)?,
+            voxel_m: parse_f64(&f[6], "voxel_m", n, path)?,
+            target_from_source: parse_matrix(&f[7], n, path)?,
         });
     }
     Ok(pairs)

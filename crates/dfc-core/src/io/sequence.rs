@@ -15,7 +15,7 @@ use std::collections::HashSet;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use super::manifest::parse_transform;
+use super::manifest::{parse_transform, read_tsv};
 use crate::error::{Error, Result};
 use crate::geometry::Transform;
 
@@ -39,32 +39,10 @@ pub const SEQUENCE_HEADER: &str = "name\tcloud\tworld_from_fragment";
 /// [`Error::Io`] if it cannot be read, [`Error::Format`] naming the line of a malformed row, a
 /// repeated name, or a file without fragments.
 pub fn read_sequence_tsv(path: &Path) -> Result<Vec<FragmentSpec>> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     let base = path.parent().unwrap_or_else(|| Path::new("."));
-    let mut lines = text.lines().enumerate();
-    let header: Vec<&str> =
-        lines.next().map(|(_, l)| l.split('\t').map(str::trim).collect()).unwrap_or_default();
-    let want: Vec<&str> = SEQUENCE_HEADER.split('\t').collect();
-    if header != want {
-        return Err(Error::format(
-            path,
-            format!("the header line must be the 3 tab-separated columns `{}`", want.join(" ")),
-        ));
-    }
     let mut out = Vec::new();
     let mut names = HashSet::new();
-    for (i, line) in lines {
-        let n = i + 1;
-        if line.trim().is_empty() || line.starts_with('#') {
-            continue;
-        }
-        let f: Vec<&str> = line.split('\t').collect();
-        if f.len() != 3 {
-            return Err(Error::format(
-                path,
-                format!("line {n}: {} tab-separated fields, expected 3", f.len()),
-            ));
-        }
+    for (n, f) in read_tsv(path, SEQUENCE_HEADER)? {
         let name = f[0].trim().to_string();
         if !names.insert(name.clone()) {
             return Err(Error::format(path, format!("line {n}: the name `{name}` appears twice")));
@@ -72,7 +50,7 @@ pub fn read_sequence_tsv(path: &Path) -> Result<Vec<FragmentSpec>> {
         out.push(FragmentSpec {
             name,
             cloud: base.join(f[1].trim()),
-            world_from_fragment: parse_transform(f[2], "world_from_fragment", n, path)?,
+            world_from_fragment: parse_transform(&f[2], "world_from_fragment", n, path)?,
         });
     }
     if out.is_empty() {
