@@ -45,7 +45,7 @@ pub enum Command {
     /// Register many fragments of one scene into the first one's frame (pairwise registration
     /// of every pair, then a robust pose graph) and write the poses.
     #[command(
-        after_help = "Examples:\n  dfc multiway tests/data/multiway/redkitchen4/*.ply --preset indoor --poses-out poses.tsv\n  dfc multiway --gt tests/data/multiway/redkitchen4/sequence.tsv --preset indoor --map-out map.ply --json\n\nWith --gt and no CLOUD, the clouds are the sequence's. Exit code 1 when some fragment could not be\nconnected to the first by trusted pairs (`registered` false; its pose is then a guess from its best\nuntrusted pair, `guessed` true, or the identity)."
+        after_help = "Examples:\n  dfc multiway tests/data/demo/cloud_bin_0.ply tests/data/demo/cloud_bin_1.ply tests/data/multiway/redkitchen4/cloud_bin_4.ply tests/data/multiway/redkitchen4/cloud_bin_10.ply --preset indoor --poses-out poses.tsv\n  dfc multiway --gt tests/data/multiway/redkitchen4/sequence.tsv --preset indoor --map-out map.ply --json\n\nWith --gt and no CLOUD, the clouds are the sequence's. Exit code 1 when some fragment could not be\nconnected to the first by trusted pairs (`registered` false; its pose is then a guess from its best\nuntrusted pair, `guessed` true, or the identity)."
     )]
     Multiway(MultiwayArgs),
     /// Run the robust solver on correspondences you bring (N x 6: source xyz, target xyz).

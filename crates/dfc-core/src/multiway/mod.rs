@@ -543,7 +543,7 @@ pub fn build_map(registrar: &Registrar, clouds: &[PointCloud], pairs: &Pairs) ->
     }
     let graph_ms = ms(t);
     let t = Instant::now();
-    if params.refine_voxel_ratio > 0.0 && !in_graph.is_empty() {
+    if registrar.config().refine.enabled && params.refine_voxel_ratio > 0.0 && !in_graph.is_empty() {
         let fine = voxel * params.refine_voxel_ratio;
         graph_iterations +=
             refine_edges(registrar, clouds, fine, params, &in_graph, &reports, tau, &mut poses)?;
