@@ -143,56 +143,61 @@ fn sample(points: &[crate::cloud::Point], n: usize) -> Vec<crate::cloud::Point> 
     points.iter().step_by(step).copied().collect()
 }
 
-/// Indices of the trusted edges after the cycle-consistency test (see the module doc).
+/// Indices of the trusted edges after the cycle-consistency test (see the module doc). Every
+/// triangle is judged once (a triangle's verdict depends only on its three measurements); dropping
+/// an edge then only takes its triangles out of the other two edges' counts.
 fn consistent_edges(
     candidates: &[usize],
     reports: &[EdgeReport],
     samples: &[Vec<crate::cloud::Point>],
     tolerance_m: f64,
 ) -> Vec<usize> {
-    let key = |e: &EdgeReport| (e.target, e.source);
-    let mut alive: BTreeMap<(usize, usize), usize> =
-        candidates.iter().map(|&k| (key(&reports[k]), k)).collect();
-    // j_from_i for any ordered pair with an edge.
-    let rel = |alive: &BTreeMap<(usize, usize), usize>, a: usize, b: usize| -> Option<Transform> {
-        // a_from_b.
+    let by_pair: BTreeMap<(usize, usize), usize> =
+        candidates.iter().map(|&k| ((reports[k].target, reports[k].source), k)).collect();
+    // a_from_b for any pair with an edge.
+    let rel = |a: usize, b: usize| -> Option<Transform> {
         if a < b {
-            alive.get(&(a, b)).map(|&k| reports[k].target_from_source)
+            by_pair.get(&(a, b)).map(|&k| reports[k].target_from_source)
         } else {
-            alive.get(&(b, a)).map(|&k| reports[k].target_from_source.inverse())
+            by_pair.get(&(b, a)).map(|&k| reports[k].target_from_source.inverse())
         }
     };
-    loop {
-        let mut score: BTreeMap<usize, (usize, usize)> = alive.values().map(|&k| (k, (0, 0))).collect();
-        let nodes: Vec<usize> = {
-            let mut v: Vec<usize> = alive.keys().flat_map(|&(a, b)| [a, b]).collect();
-            v.sort_unstable();
-            v.dedup();
-            v
-        };
-        for (&(a, b), &kab) in &alive {
-            for &c in &nodes {
-                if c <= b {
-                    continue;
-                }
-                let (Some(ab), Some(bc), Some(ac)) =
-                    (rel(&alive, a, b), rel(&alive, b, c), rel(&alive, a, c))
-                else {
-                    continue;
-                };
-                // c_from_c: identity when the three agree.
+    let nodes: Vec<usize> = {
+        let mut v: Vec<usize> = by_pair.keys().flat_map(|&(a, b)| [a, b]).collect();
+        v.sort_unstable();
+        v.dedup();
+        v
+    };
+    let pairs: Vec<((usize, usize), usize)> = by_pair.iter().map(|(&p, &k)| (p, k)).collect();
+    // Every triangle a < b < c once, from its edge (a, b): its three edges and whether it closes.
+    let triangles: Vec<([usize; 3], bool)> = pairs
+        .par_iter()
+        .flat_map_iter(|&((a, b), kab)| {
+            let (rel, by_pair) = (&rel, &by_pair);
+            nodes.iter().filter(move |&&c| c > b).filter_map(move |&c| {
+                let (ab, bc, ac) = (rel(a, b)?, rel(b, c)?, rel(a, c)?);
+                // c_from_c: the identity when the three agree.
                 let loop_t = ac.inverse() * ab * bc;
                 let ok = rms_motion(&samples[c], &loop_t) <= tolerance_m;
-                for k in [kab, alive[&(b, c)], alive[&(a, c)]] {
-                    let s = score.get_mut(&k).expect("edge is alive");
-                    if ok {
-                        s.0 += 1;
-                    } else {
-                        s.1 += 1;
-                    }
-                }
+                Some(([kab, by_pair[&(b, c)], by_pair[&(a, c)]], ok))
+            })
+        })
+        .collect();
+    let mut score: BTreeMap<usize, (usize, usize)> = candidates.iter().map(|&k| (k, (0, 0))).collect();
+    let mut of_edge: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
+    for (t, (edges, ok)) in triangles.iter().enumerate() {
+        for k in edges {
+            let s = score.get_mut(k).expect("a triangle's edges are candidates");
+            if *ok {
+                s.0 += 1;
+            } else {
+                s.1 += 1;
             }
+            of_edge.entry(*k).or_default().push(t);
         }
+    }
+    let mut live_triangle = vec![true; triangles.len()];
+    loop {
         // The most contradicted edge (ties: fewer inliers, then the later pair).
         let worst = score
             .iter()
@@ -203,14 +208,25 @@ fn consistent_edges(
                 dx.cmp(&dy).then(reports[*y.0].num_inliers.cmp(&reports[*x.0].num_inliers)).then(x.0.cmp(y.0))
             })
             .map(|(&k, _)| k);
-        match worst {
-            Some(k) => {
-                alive.remove(&key(&reports[k]));
+        let Some(k) = worst else { break };
+        score.remove(&k);
+        for &t in of_edge.get(&k).map_or(&[][..], Vec::as_slice) {
+            if !std::mem::replace(&mut live_triangle[t], false) {
+                continue;
             }
-            None => break,
+            let (edges, ok) = &triangles[t];
+            for other in edges.iter().filter(|&&e| e != k) {
+                if let Some(s) = score.get_mut(other) {
+                    if *ok {
+                        s.0 -= 1;
+                    } else {
+                        s.1 -= 1;
+                    }
+                }
+            }
         }
     }
-    alive.into_values().collect()
+    score.into_keys().collect()
 }
 
 /// Fragments reachable from fragment 0 over `edges`.
