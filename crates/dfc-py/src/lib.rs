@@ -5,7 +5,8 @@
 //!
 //! Every function follows the same shape (tokenizers' pattern): while the GIL is held, the
 //! arguments are checked and copied into owned Rust values (`convert.rs`); the work then runs in
-//! `py.detach(|| ...)`, so other Python threads keep running (and several registrations can run
+//! `pool::run` (`py.detach(|| ...)` inside a rayon pool built per process, so that a forked child
+//! works too: `pool.rs`), so other Python threads keep running (and several registrations can run
 //! at once); the result is turned into numpy arrays, a `Registration` (`registration.rs`) or a
 //! `Multiway` (`multiway.rs`).
 //! Errors map to Python exceptions as `error.rs` documents.
@@ -23,6 +24,7 @@ mod config;
 mod convert;
 mod error;
 mod multiway;
+mod pool;
 mod registration;
 mod stages;
 
@@ -52,10 +54,12 @@ fn register_clouds(
     registrar: &Registrar,
     source: &Bound<'_, PyAny>,
     target: &Bound<'_, PyAny>,
+    threads: Option<usize>,
 ) -> PyResult<PyRegistration> {
     let source = PointCloud::new(points_arg(source, "source")?);
     let target = PointCloud::new(points_arg(target, "target")?);
-    let r = py.detach(|| registrar.register(&source, &target)).map_err(|e| to_py(e, Context::Data))?;
+    let r = pool::run(py, threads, || registrar.register(&source, &target))?
+        .map_err(|e| to_py(e, Context::Data))?;
     Ok(PyRegistration { inner: r })
 }
 
@@ -81,10 +85,10 @@ fn register_corr(
             target.len()
         )));
     }
-    let r = py.detach(|| -> dfc_core::Result<Registration> {
+    let r = pool::run(py, None, || -> dfc_core::Result<Registration> {
         let corr = Correspondences::from_points(source, target)?;
         registrar.register_correspondences(corr, tau)
-    });
+    })?;
     Ok(PyRegistration { inner: r.map_err(|e| to_py(e, Context::Data))? })
 }
 
@@ -112,7 +116,7 @@ impl PyRegistrar {
         source: &Bound<'_, PyAny>,
         target: &Bound<'_, PyAny>,
     ) -> PyResult<PyRegistration> {
-        register_clouds(py, &self.inner, source, target)
+        register_clouds(py, &self.inner, source, target, None)
     }
 
     /// Runs the solver and verification on given correspondences: row i of `source_points`
@@ -183,7 +187,7 @@ fn register(
     apply_model(&mut config, model, method.is_some())?;
     let config = with_python_onnxruntime(py, config);
     let registrar = Registrar::new(config).map_err(|e| to_py(e, Context::Data))?;
-    register_clouds(py, &registrar, source, target)
+    register_clouds(py, &registrar, source, target, None)
 }
 
 /// Registers your own correspondences (from FCGF or any learned descriptor): row i of
@@ -238,14 +242,13 @@ fn register_multiway(
 /// Raises OSError for a file that cannot be read or is not a valid point cloud.
 #[pyfunction]
 fn read_ply(py: Python<'_>, path: PathBuf) -> PyResult<Bound<'_, PyArray2<f32>>> {
-    let cloud = py
-        .detach(|| -> dfc_core::Result<PointCloud> {
-            let bytes = std::fs::read(&path).map_err(|e| dfc_core::Error::io(&path, e))?;
-            let cloud = dfc_core::io::ply::parse_ply(&bytes, &path)?;
-            cloud.validate(&path.display().to_string())?;
-            Ok(cloud)
-        })
-        .map_err(|e| to_py(e, Context::File))?;
+    let cloud = pool::run(py, None, || -> dfc_core::Result<PointCloud> {
+        let bytes = std::fs::read(&path).map_err(|e| dfc_core::Error::io(&path, e))?;
+        let cloud = dfc_core::io::ply::parse_ply(&bytes, &path)?;
+        cloud.validate(&path.display().to_string())?;
+        Ok(cloud)
+    })?
+    .map_err(|e| to_py(e, Context::File))?;
     points_out(py, &cloud.points)
 }
 
@@ -253,7 +256,8 @@ fn read_ply(py: Python<'_>, path: PathBuf) -> PyResult<Bound<'_, PyArray2<f32>>>
 /// array. Raises OSError for a file that cannot be read or is not a valid point cloud.
 #[pyfunction]
 fn read_cloud(py: Python<'_>, path: PathBuf) -> PyResult<Bound<'_, PyArray2<f32>>> {
-    let cloud = py.detach(|| dfc_core::io::read_cloud(&path)).map_err(|e| to_py(e, Context::File))?;
+    let cloud =
+        pool::run(py, None, || dfc_core::io::read_cloud(&path))?.map_err(|e| to_py(e, Context::File))?;
     points_out(py, &cloud.points)
 }
 
@@ -278,7 +282,7 @@ fn write_ply(
         )));
     }
     let cloud = PointCloud { points, normals };
-    py.detach(|| dfc_core::io::write_ply(&path, &cloud)).map_err(|e| to_py(e, Context::File))
+    pool::run(py, None, || dfc_core::io::write_ply(&path, &cloud))?.map_err(|e| to_py(e, Context::File))
 }
 
 /// The dfc module.
@@ -298,6 +302,8 @@ fn _dfc(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(read_ply, m)?)?;
     m.add_function(wrap_pyfunction!(read_cloud, m)?)?;
     m.add_function(wrap_pyfunction!(write_ply, m)?)?;
+    // Internal, so kept out of `__all__` (which `add_function` extends).
+    m.setattr("_after_fork_in_child", wrap_pyfunction!(pool::after_fork_in_child, m)?)?;
     stages::add(m)?;
     Ok(())
 }

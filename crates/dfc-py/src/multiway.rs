@@ -76,8 +76,7 @@ pub fn register_multiway_clouds(
     names: Option<Vec<String>>,
 ) -> PyResult<PyMultiway> {
     let (clouds, names) = clouds_arg(clouds, names)?;
-    let m = py
-        .detach(|| register_multiway(registrar, &clouds, &names, &|_, _| {}))
+    let m = crate::pool::run(py, None, || register_multiway(registrar, &clouds, &names, &|_, _| {}))?
         .map_err(|e| to_py(e, Context::Data))?;
     Ok(PyMultiway { inner: m, names })
 }

@@ -15,12 +15,13 @@ use pyo3::types::PyString;
 
 use crate::convert::{at_least_one, float_matrix, matrix_out, points_arg, points_out, positive};
 use crate::error::{Context, to_py};
+use crate::pool::run;
 
 /// Length of an FPFH descriptor, and the most dimensions `match_features` takes.
 const FEATURE_DIM: usize = size_of::<Fpfh>() / size_of::<f32>();
 
 fn index(py: Python<'_>, points: &[Point]) -> PyResult<PointIndex> {
-    py.detach(|| PointIndex::new(points)).map_err(|e| to_py(e, Context::Data))
+    run(py, None, || PointIndex::new(points))?.map_err(|e| to_py(e, Context::Data))
 }
 
 fn orientation_arg(obj: &Bound<'_, PyAny>) -> PyResult<NormalOrientation> {
@@ -56,7 +57,7 @@ fn voxel_down<'py>(
 ) -> PyResult<Bound<'py, PyArray2<f32>>> {
     let voxel = positive("voxel_size_m", voxel_size_m)?;
     let cloud = PointCloud::new(points_arg(points, "points")?);
-    let down = py.detach(|| core_voxel_down(&cloud, voxel)).map_err(|e| to_py(e, Context::Data))?;
+    let down = run(py, None, || core_voxel_down(&cloud, voxel))?.map_err(|e| to_py(e, Context::Data))?;
     points_out(py, &down.points)
 }
 
@@ -77,7 +78,7 @@ fn estimate_normals<'py>(
     let orientation = orientation.map_or(Ok(NormalOrientation::TowardsCentroid), orientation_arg)?;
     let points = points_arg(points, "points")?;
     let idx = index(py, &points)?;
-    let normals = py.detach(|| core_normals(&points, &idx, radius, k, orientation));
+    let normals = run(py, None, || core_normals(&points, &idx, radius, k, orientation))?;
     points_out(py, &normals)
 }
 
@@ -112,12 +113,12 @@ fn fpfh<'py>(
         )));
     }
     let idx = index(py, &points)?;
-    let features = py.detach(|| {
+    let features = run(py, None, || {
         let normals = normals.unwrap_or_else(|| {
             core_normals(&points, &idx, normal_radius, normal_k, NormalOrientation::TowardsCentroid)
         });
         compute_fpfh(&points, &normals, &idx, radius, k)
-    });
+    })?;
     matrix_out(py, features.as_flattened(), features.len(), FEATURE_DIM)
 }
 
@@ -162,13 +163,12 @@ fn match_features<'py>(
         seed,
         ..dfc_core::config::MatchingConfig::default().options(seed)
     };
-    let corr = py
-        .detach(|| {
-            // The matcher copies points into the result; indices are all that is returned here.
-            let (sp, tp) = (vec![[0.0f32; 3]; sf.len()], vec![[0.0f32; 3]; tf.len()]);
-            core_match(&sp, &sf, &tp, &tf, &options)
-        })
-        .map_err(|e| to_py(e, Context::Data))?;
+    let corr = run(py, None, || {
+        // The matcher copies points into the result; indices are all that is returned here.
+        let (sp, tp) = (vec![[0.0f32; 3]; sf.len()], vec![[0.0f32; 3]; tf.len()]);
+        core_match(&sp, &sf, &tp, &tf, &options)
+    })?
+    .map_err(|e| to_py(e, Context::Data))?;
     let flat: Vec<i64> = corr
         .source_index
         .iter()

@@ -16,7 +16,13 @@ Every call releases the GIL while it works. Bad arrays and options raise ``Value
 problems ``OSError``, a model that cannot be used ``dfc.ModelError``, a missing or failing ONNX
 Runtime library ``dfc.OnnxRuntimeError`` (both subclasses of ``dfc.DfcError``), other failures
 ``dfc.DfcError``.
+
+dfc works in a child created by ``os.fork()`` (multiprocessing's fork start method,
+``ProcessPoolExecutor`` on Linux, PyTorch ``DataLoader`` workers), even after the parent has
+used it: the work runs in thread pools built per process, dropped in the child at the fork.
 """
+
+import os as _os
 
 from dfc._dfc import (
     Config,
@@ -38,6 +44,11 @@ from dfc._dfc import (
     voxel_down,
     write_ply,
 )
+from dfc._dfc import _after_fork_in_child
+
+# A forked child has none of the parent's worker threads: it builds its own pools (see above).
+if hasattr(_os, "register_at_fork"):  # not on Windows, which has no fork
+    _os.register_at_fork(after_in_child=_after_fork_in_child)
 
 __all__ = [
     "Config",

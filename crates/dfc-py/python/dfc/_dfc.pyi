@@ -256,3 +256,6 @@ def match_features(
     max_correspondences: int = 5000,
     seed: int = 0,
 ) -> npt.NDArray[np.int64]: ...
+
+def _after_fork_in_child() -> None:
+    """Internal: called in a child just forked (``os.register_at_fork``); the next call builds new thread pools."""
