@@ -41,29 +41,89 @@ fn shape_text(shape: &[usize]) -> String {
     }
 }
 
+/// How an object that is not array-like exposes its values without importing its library: an
+/// attribute that `numpy.asarray` converts, in rows (`transposed` false) or in columns.
+#[derive(Debug, Clone, Copy)]
+pub struct View {
+    /// The attribute's name.
+    pub attribute: &'static str,
+    /// Whether the attribute holds one column, not one row, per item.
+    pub transposed: bool,
+}
+
+impl View {
+    /// An Open3D `PointCloud`: `np.asarray(pcd.points)` is (N, 3) float64.
+    pub const POINTS: Self = Self { attribute: "points", transposed: false };
+    /// An Open3D `Feature` (`compute_fpfh_feature`'s result): `np.asarray(f.data)` is (33, N).
+    pub const FEATURE: Self = Self { attribute: "data", transposed: true };
+}
+
+/// `numpy.asarray(obj)`, as an array.
+fn as_array<'py>(
+    np: &Bound<'py, PyModule>,
+    obj: &Bound<'py, PyAny>,
+    name: &str,
+    want: &str,
+    what: &str,
+) -> PyResult<Bound<'py, PyUntypedArray>> {
+    let arr = np.call_method1("asarray", (obj,)).map_err(|e| {
+        PyValueError::new_err(format!("`{name}` must be {want}; numpy cannot convert {what}: {e}"))
+    })?;
+    arr.cast_into::<PyUntypedArray>()
+        .map_err(|_| PyValueError::new_err(format!("`{name}` must be {want}, got {what}")))
+}
+
+/// The hint for a 2-D shape that the transpose would fix: (3, N) points (TEASER++'s and Eigen's
+/// convention), (33, N) features (an Open3D `Feature.data`).
+fn transpose_hint(shape: &[usize], cols_ok: &impl Fn(usize) -> bool) -> &'static str {
+    match shape {
+        [rows, cols] if !cols_ok(*cols) && cols_ok(*rows) => {
+            " (one row per point is expected; did you mean to transpose it (`arr.T`)?)"
+        }
+        _ => "",
+    }
+}
+
 /// Copies a 2-D floating-point array-like into a [`Matrix`]. `name` names the argument in
 /// errors; `want` describes what is expected ("an (N, 3) array of floats"); `cols_ok` accepts a
 /// column count.
 ///
+/// An object that numpy sees as one opaque value but that has `view`'s attribute (an Open3D
+/// `PointCloud`'s `points`, a `Feature`'s `data`) is read through `numpy.asarray` of that
+/// attribute (transposed for [`View::FEATURE`]), without importing its library.
+///
 /// # Errors
 /// `ValueError` naming the argument and what was received, for something numpy cannot turn into
-/// an array, a dtype that is not floating point, a wrong shape, or a NaN / infinite value (also a
-/// float64 value too large for float32).
+/// an array, a dtype that is not floating point, a wrong shape (with a transpose hint where the
+/// transpose has the right shape), or a NaN / infinite value (also a float64 value too large for
+/// float32).
 pub fn float_matrix(
     obj: &Bound<'_, PyAny>,
     name: &str,
     want: &str,
     cols_ok: impl Fn(usize) -> bool,
+    view: View,
 ) -> PyResult<Matrix> {
     let py = obj.py();
     let np = py.import("numpy")?;
-    let what = describe(obj);
-    let arr = np.call_method1("asarray", (obj,)).map_err(|e| {
-        PyValueError::new_err(format!("`{name}` must be {want}; numpy cannot convert {what}: {e}"))
-    })?;
-    let arr = arr
-        .cast_into::<PyUntypedArray>()
-        .map_err(|_| PyValueError::new_err(format!("`{name}` must be {want}, got {what}")))?;
+    let mut what = describe(obj);
+    let mut arr = as_array(&np, obj, name, want, &what)?;
+    let opaque = |a: &Bound<'_, PyUntypedArray>| a.ndim() == 0 && a.dtype().kind() == b'O';
+    let View { attribute, transposed } = view;
+    let mut why_opaque = format!(" and has no `{attribute}` attribute");
+    if opaque(&arr) && obj.hasattr(attribute)? {
+        what = format!("{what}'s `{attribute}`{}", if transposed { ", transposed," } else { "" });
+        arr = as_array(&np, &obj.getattr(attribute)?, name, want, &what)?;
+        if transposed {
+            arr = arr.getattr("T")?.cast_into::<PyUntypedArray>()?;
+        }
+        why_opaque.clear();
+    }
+    if opaque(&arr) {
+        return Err(PyValueError::new_err(format!(
+            "`{name}` must be {want}, got {what}, which numpy does not see as an array{why_opaque}"
+        )));
+    }
     let dtype = arr.dtype();
     let dtype_name = dtype.str().map_or_else(|_| "?".to_string(), |s| s.to_string());
     let shape = arr.shape().to_vec();
@@ -75,8 +135,9 @@ pub fn float_matrix(
     }
     if shape.len() != 2 || !cols_ok(shape[1]) {
         return Err(PyValueError::new_err(format!(
-            "`{name}` must be {want}, got {what} with shape {}",
-            shape_text(&shape)
+            "`{name}` must be {want}, got {what} with shape {}{}",
+            shape_text(&shape),
+            transpose_hint(&shape, &cols_ok)
         )));
     }
     let (rows, cols) = (shape[0], shape[1]);
@@ -118,7 +179,7 @@ fn copy_checked<T: Copy + std::fmt::Debug + Into<f64>>(
 /// # Errors
 /// As [`float_matrix`].
 pub fn points_arg(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<Point>> {
-    let m = float_matrix(obj, name, "an (N, 3) array of floats", |c| c == 3)?;
+    let m = float_matrix(obj, name, "an (N, 3) array of floats", |c| c == 3, View::POINTS)?;
     Ok(m.data.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
 }
 

@@ -13,7 +13,7 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyString;
 
-use crate::convert::{at_least_one, float_matrix, matrix_out, points_arg, points_out, positive};
+use crate::convert::{View, at_least_one, float_matrix, matrix_out, points_arg, points_out, positive};
 use crate::error::{Context, to_py};
 use crate::pool::run;
 
@@ -123,9 +123,8 @@ fn fpfh<'py>(
 }
 
 fn features_arg(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<Fpfh>> {
-    let m = float_matrix(obj, name, "an (N, D) array of floats with 1 <= D <= 33", |c| {
-        (1..=FEATURE_DIM).contains(&c)
-    })?;
+    let dims_ok = |c| (1..=FEATURE_DIM).contains(&c);
+    let m = float_matrix(obj, name, "an (N, D) array of floats with 1 <= D <= 33", dims_ok, View::FEATURE)?;
     if m.rows == 0 {
         return Err(PyValueError::new_err(format!("`{name}` has no rows")));
     }
@@ -141,7 +140,8 @@ fn features_arg(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<Fpfh>> {
 }
 
 /// Matches each source descriptor to its nearest target descriptor (Euclidean; (N, D) float
-/// arrays with D <= 33, e.g. FPFH or a 32-d learned descriptor). `mutual` keeps only pairs that
+/// arrays with D <= 33, e.g. FPFH or a 32-d learned descriptor; an Open3D `Feature`, whose
+/// `data` is (33, N), is read transposed). `mutual` keeps only pairs that
 /// are each other's nearest neighbour; at most `max_correspondences` pairs are kept (a seeded
 /// uniform subsample). Returns (M, 2) int64: rows (source index, target index).
 #[pyfunction]

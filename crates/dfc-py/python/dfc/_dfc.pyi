@@ -1,13 +1,29 @@
 """Type stubs of the compiled module ``dfc._dfc`` (re-exported by ``dfc``)."""
 
 import os
-from typing import Any, Literal, Optional, Sequence, TypedDict, Union, final
+from typing import Any, Literal, Optional, Protocol, Sequence, TypedDict, Union, final
 
 import numpy as np
 import numpy.typing as npt
 
-_Points = npt.ArrayLike
-"""Any (N, 3) floating-point array-like (numpy array of any float dtype, list of lists, ...)."""
+class _HasPoints(Protocol):
+    """An object whose ``np.asarray(obj.points)`` is (N, 3) floats: an Open3D ``PointCloud``."""
+
+    @property
+    def points(self) -> Any: ...
+
+class _HasData(Protocol):
+    """An object whose ``np.asarray(obj.data)`` is (D, N) floats: an Open3D ``Feature``."""
+
+    @property
+    def data(self) -> Any: ...
+
+_Points = Union[npt.ArrayLike, _HasPoints]
+"""Any (N, 3) floating-point array-like (numpy array of any float dtype, list of lists, ...), or
+an object with a ``points`` attribute that numpy converts (an Open3D ``PointCloud``)."""
+_Features = Union[npt.ArrayLike, _HasData]
+"""An (N, D) floating-point array-like with D <= 33, or an object whose ``data`` is (D, N) (an
+Open3D ``Feature``, used transposed)."""
 _Path = Union[str, os.PathLike[str]]
 _Method = Literal["geometric", "sc2", "ransac", "dfc"]
 _Preset = Literal["indoor", "outdoor", "object"]
@@ -249,8 +265,8 @@ def fpfh(
     normal_max_neighbors: int = 30,
 ) -> npt.NDArray[np.float32]: ...
 def match_features(
-    source_features: npt.ArrayLike,
-    target_features: npt.ArrayLike,
+    source_features: _Features,
+    target_features: _Features,
     *,
     mutual: bool = False,
     max_correspondences: int = 5000,
