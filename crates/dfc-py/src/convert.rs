@@ -239,3 +239,15 @@ pub fn positive(name: &str, v: f64) -> PyResult<f64> {
 pub fn at_least_one(name: &str, v: usize) -> PyResult<usize> {
     if v >= 1 { Ok(v) } else { Err(PyValueError::new_err(format!("`{name}` must be at least 1, got {v}"))) }
 }
+
+/// Checks a thread count: at least 1 (taken as a signed integer, so that a negative one is a
+/// `ValueError` like the rest, not an `OverflowError`).
+///
+/// # Errors
+/// `ValueError` naming the argument.
+pub fn thread_count(name: &str, v: i64) -> PyResult<usize> {
+    usize::try_from(v)
+        .ok()
+        .filter(|&n| n >= 1)
+        .ok_or_else(|| PyValueError::new_err(format!("`{name}` must be at least 1, got {v}")))
+}

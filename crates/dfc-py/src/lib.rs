@@ -37,7 +37,7 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
 use crate::config::{PyConfig, apply_model, build_config, with_python_onnxruntime};
-use crate::convert::{points_arg, points_out, positive};
+use crate::convert::{points_arg, points_out, positive, thread_count};
 use crate::error::{Context, DfcError, ModelError, OnnxRuntimeError, to_py};
 use crate::multiway::{PyMultiway, register_multiway_clouds};
 use crate::registration::PyRegistration;
@@ -166,28 +166,37 @@ impl PyRegistrar {
 /// `target_from_source`, whether it is verified, and diagnostics. The GIL is released meanwhile.
 ///
 /// `preset`: 'indoor', 'outdoor', 'object' or None (defaults: the voxel is chosen from the
-/// clouds); the other options override it. `method`: 'sc2' (default), 'geometric', 'ransac' or 'dfc'
-/// (the trained network, through the `onnxruntime` package's library). `model`: an ONNX model
-/// for method 'dfc' (default: the shipped indoor or outdoor model, chosen by the inlier
-/// threshold); giving one implies method 'dfc'.
+/// clouds); the other options override it. `inlier_threshold_m`: the distance, in metres, under
+/// which a correspondence counts as an inlier (default: the preset's, else 2 x the voxel size).
+/// `method`: 'sc2' (default), 'geometric', 'ransac' or 'dfc' (the trained network, through the
+/// `onnxruntime` package's library). `model`: an ONNX model for method 'dfc' (default: the
+/// shipped indoor or outdoor model, chosen by the inlier threshold); giving one implies method
+/// 'dfc'. `threads`: how many worker threads the call uses (and ONNX Runtime's intra-op threads
+/// for method 'dfc'; default: one per core, or `RAYON_NUM_THREADS`); the result does not depend on it.
 #[pyfunction]
-#[pyo3(signature = (source, target, *, preset=None, voxel_size_m=None, method=None, refine=true, seed=0, model=None))]
+#[pyo3(signature = (source, target, *, preset=None, voxel_size_m=None, inlier_threshold_m=None, method=None, refine=true, seed=0, model=None, threads=None))]
 fn register(
     py: Python<'_>,
     source: &Bound<'_, PyAny>,
     target: &Bound<'_, PyAny>,
     preset: Option<&str>,
     voxel_size_m: Option<f64>,
+    inlier_threshold_m: Option<f64>,
     method: Option<&str>,
     refine: bool,
     seed: u64,
     model: Option<&Bound<'_, PyAny>>,
+    threads: Option<i64>,
 ) -> PyResult<PyRegistration> {
-    let mut config = build_config(preset, voxel_size_m, None, method, refine, seed)?;
+    let threads = threads.map(|n| thread_count("threads", n)).transpose()?;
+    let mut config = build_config(preset, voxel_size_m, inlier_threshold_m, method, refine, seed)?;
     apply_model(&mut config, model, method.is_some())?;
+    if let Some(n) = threads {
+        config.model.threads = n;
+    }
     let config = with_python_onnxruntime(py, config);
     let registrar = Registrar::new(config).map_err(|e| to_py(e, Context::Data))?;
-    register_clouds(py, &registrar, source, target, None)
+    register_clouds(py, &registrar, source, target, threads)
 }
 
 /// Registers your own correspondences (from FCGF or any learned descriptor): row i of

@@ -59,7 +59,8 @@ fn pool(threads: Option<usize>) -> PyResult<Arc<ThreadPool>> {
     // builds a pool cannot leave the child waiting on it.
     let built = ThreadPoolBuilder::new()
         .num_threads(key)
-        .thread_name(|i| format!("dfc-{i}"))
+        // `dfc-i` in the default pool, `dfc-i/n` in a pool of n threads (`threads=n`).
+        .thread_name(move |i| if key == 0 { format!("dfc-{i}") } else { format!("dfc-{i}/{key}") })
         .build()
         .map_err(|e| DfcError::new_err(format!("cannot start dfc's worker threads: {e}")))?;
     let mut pools = lock();

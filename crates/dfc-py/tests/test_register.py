@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -155,3 +156,42 @@ def test_equals_the_cli(source, target, flags, kwargs):
                 "inlier_threshold_m", "num_source_points", "num_target_points", "icp_iterations"):
         assert cli[key] == getattr(r, key), key
     assert cli["fitness"] == r.fitness and cli["rmse_m"] == r.rmse_m
+
+
+def test_inlier_threshold_m_overrides_the_preset(source, target, gt):
+    r = dfc.register(source, target, preset="indoor", inlier_threshold_m=0.075)
+    assert r.inlier_threshold_m == pytest.approx(0.075)
+    assert r.verified, r.reason
+    re, te = pose_error(r.target_from_source, gt)
+    assert re < 5.0 and te < 0.10, (re, te)
+    # The same as the option in a Config.
+    same = dfc.Registrar(dfc.Config(preset="indoor", inlier_threshold_m=0.075)).register(source, target)
+    np.testing.assert_array_equal(r.target_from_source, same.target_from_source)
+
+
+@pytest.mark.parametrize("threads", [1, 3])
+def test_threads_give_the_same_result_as_the_default(source, target, indoor, threads):
+    r = dfc.register(source, target, preset="indoor", threads=threads)
+    np.testing.assert_array_equal(r.target_from_source, indoor.target_from_source)
+    assert r.num_inliers == indoor.num_inliers
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux's /proc")
+def test_threads_sizes_the_worker_pool(source, target):
+    dfc.register(source, target, preset="indoor", threads=3)
+    names = {(task / "comm").read_text().strip() for task in Path("/proc/self/task").iterdir()}
+    assert {n for n in names if n.endswith("/3")} == {"dfc-0/3", "dfc-1/3", "dfc-2/3"}
+
+
+@pytest.mark.parametrize(
+    "kwargs, expect",
+    [
+        ({"threads": 0}, r"`threads` must be at least 1, got 0"),
+        ({"threads": -2}, r"`threads` must be at least 1, got -2"),
+        ({"inlier_threshold_m": 0.0}, r"`inlier_threshold_m` must be a positive number"),
+        ({"inlier_threshold_m": float("nan")}, r"`inlier_threshold_m` must be a positive number"),
+    ],
+)
+def test_bad_threads_or_inlier_threshold(source, target, kwargs, expect):
+    with pytest.raises(ValueError, match=expect):
+        dfc.register(source, target, **kwargs)

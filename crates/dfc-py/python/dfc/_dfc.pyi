@@ -218,10 +218,12 @@ def register(
     *,
     preset: Optional[_Preset] = None,
     voxel_size_m: Optional[float] = None,
+    inlier_threshold_m: Optional[float] = None,
     method: Optional[_Method] = None,
     refine: bool = True,
     seed: int = 0,
     model: Optional[_Path] = None,
+    threads: Optional[int] = None,
 ) -> Registration: ...
 def register_correspondences(
     source_points: _Points,
