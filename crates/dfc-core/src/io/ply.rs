@@ -552,6 +552,49 @@ impl<'a> Tokens<'a> {
     fn remaining(&self) -> usize {
         self.data.len().saturating_sub(self.pos)
     }
+
+    /// The line of the next token, without consuming it (`None` at the end).
+    fn next_line(&self) -> Option<usize> {
+        let mut line = self.line;
+        for &c in self.data.get(self.pos..)? {
+            if !c.is_ascii_whitespace() {
+                return Some(line);
+            }
+            if c == b'\n' {
+                line += 1;
+            }
+        }
+        None
+    }
+}
+
+/// The ascii PLY rule that one element instance fills one line: the instance that started on
+/// `start` must end there, and the next one must start on a later line. Reading values across
+/// line breaks would turn one extra or missing value into a silent shift of every later vertex.
+fn check_instance_line(
+    tokens: &Tokens<'_>,
+    start: usize,
+    element: &str,
+    index: usize,
+    path: &Path,
+) -> Result<()> {
+    if tokens.line != start {
+        return Err(Error::format(
+            path,
+            format!(
+                "PLY line {start}: {element} {index} has too few values on its line (one {element} per line, with every property)"
+            ),
+        ));
+    }
+    if tokens.next_line() == Some(start) {
+        return Err(Error::format(
+            path,
+            format!(
+                "PLY line {start}: {element} {index} has more values than its properties (one {element} per line)"
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// A token for an error message: lossy UTF-8, at most 40 characters.
@@ -602,6 +645,7 @@ fn read_ascii(
         }
         // Each instance takes at least one token: this loop ends within `body.len()` tokens.
         for i in 0..e.count {
+            let start = tokens.next_line().ok_or_else(|| ends(i))?;
             for (name, p) in &e.props {
                 match p {
                     Prop::Scalar(_) => {
@@ -615,6 +659,7 @@ fn read_ascii(
                     }
                 }
             }
+            check_instance_line(&tokens, start, &e.name, i, path)?;
         }
     }
 
@@ -638,6 +683,7 @@ fn read_ascii(
     let mut values = Vec::with_capacity(count.min(at_most));
     for i in 0..count {
         let mut v = [0f32; 6];
+        let start = tokens.next_line().ok_or_else(|| truncated(i, count, path))?;
         for ((name, p), &slot) in vertex.props.iter().zip(&slot_of) {
             match p {
                 Prop::Scalar(_) => {
@@ -666,6 +712,7 @@ fn read_ascii(
                 }
             }
         }
+        check_instance_line(&tokens, start, "vertex", i, path)?;
         values.push(v);
     }
     Ok(assemble(&values, with_normals))
@@ -809,6 +856,22 @@ mod tests {
                     property float z\nend_header\n1 2 3\n4 five 6\n";
         let m = err_msg(text.as_bytes());
         assert!(m.contains("line 9") && m.contains("`y`") && m.contains("five"), "{m}");
+    }
+
+    #[test]
+    fn ascii_vertices_are_one_per_line() {
+        let head = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n\
+                    property float z\nend_header\n";
+        // One value too many on line 9: every later vertex would shift by a coordinate.
+        let m = err_msg(format!("{head}1 2 3\n4 5 6 7\n8 9 10\n").as_bytes());
+        assert!(m.contains("line 9") && m.contains("more values"), "{m}");
+        // One value missing on line 8, made up for by a stray one later.
+        let m = err_msg(format!("{head}1 2\n3 4 5\n6 7 8 9\n").as_bytes());
+        assert!(m.contains("line 8") && m.contains("too few"), "{m}");
+        // Blank lines, trailing spaces and CRLF stay fine.
+        let c =
+            parse_ply(format!("{head}1 2 3  \r\n\n4 5 6\r\n7 8 9").as_bytes(), Path::new("t.ply")).unwrap();
+        assert_eq!(c.points, vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0], [7.0, 8.0, 9.0]]);
     }
 
     #[test]
