@@ -83,15 +83,13 @@ class Result:
     extra: dict = field(default_factory=dict)
 
 
-def read_manifest(path: str) -> list[Pair]:
-    """Parse a pairs.tsv manifest; source/target become absolute paths."""
-    base = os.path.dirname(os.path.abspath(path))
-    pairs = []
+def read_tsv(path: str, needed: list[str], matrix: str) -> list[tuple[int, dict[str, str], np.ndarray]]:
+    """Rows of a tab-separated file with a header that has the ``needed`` columns: per row, its line
+    number, its fields by column, and column ``matrix`` (16 numbers) as a 4x4 float64 array."""
+    rows = []
     with open(path, encoding="utf-8") as f:
         header = f.readline().rstrip("\r\n").split("\t")
         col = {c.strip(): i for i, c in enumerate(header)}
-        needed = ["name", "dataset", "source", "target", "re_max_deg", "te_max_m", "voxel_m",
-                  "target_from_source"]
         missing = [c for c in needed if c not in col]
         if missing:
             raise ValueError(f"{path}: header lacks {missing}")
@@ -100,20 +98,31 @@ def read_manifest(path: str) -> list[Pair]:
             if not line.strip() or line.startswith("#"):
                 continue
             fld = line.split("\t")
-            gt = np.array([float(x) for x in fld[col["target_from_source"]].split()], dtype=np.float64)
-            if gt.size != 16:
-                raise ValueError(f"{path}:{lineno}: target_from_source needs 16 numbers, got {gt.size}")
-            pairs.append(Pair(
-                name=fld[col["name"]],
-                dataset=fld[col["dataset"]],
-                source=os.path.join(base, fld[col["source"]]),
-                target=os.path.join(base, fld[col["target"]]),
-                re_max_deg=float(fld[col["re_max_deg"]]),
-                te_max_m=float(fld[col["te_max_m"]]),
-                voxel_m=float(fld[col["voxel_m"]]),
-                gt=gt.reshape(4, 4),
-            ))
-    return pairs
+            m = np.array([float(x) for x in fld[col[matrix]].split()], dtype=np.float64)
+            if m.size != 16:
+                raise ValueError(f"{path}:{lineno}: {matrix} needs 16 numbers, got {m.size}")
+            rows.append((lineno, {c: fld[i] for c, i in col.items()}, m.reshape(4, 4)))
+    return rows
+
+
+def read_manifest(path: str) -> list[Pair]:
+    """Parse a pairs.tsv manifest; source/target become absolute paths."""
+    base = os.path.dirname(os.path.abspath(path))
+    needed = ["name", "dataset", "source", "target", "re_max_deg", "te_max_m", "voxel_m",
+              "target_from_source"]
+    return [
+        Pair(
+            name=r["name"],
+            dataset=r["dataset"],
+            source=os.path.join(base, r["source"]),
+            target=os.path.join(base, r["target"]),
+            re_max_deg=float(r["re_max_deg"]),
+            te_max_m=float(r["te_max_m"]),
+            voxel_m=float(r["voxel_m"]),
+            gt=gt,
+        )
+        for _, r, gt in read_tsv(path, needed, "target_from_source")
+    ]
 
 
 def write_manifest(path: str, pairs: list[Pair]) -> None:

@@ -60,6 +60,9 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from compare_open3d import fmt, read_tsv  # noqa: E402  (shared with the pairwise comparison)
+
 VOXEL_BY_PRESET = {"indoor": 0.05, "object": 0.003}
 OVERLAP_MIN = 0.3
 DFC = "dfc"
@@ -101,23 +104,8 @@ class Run:
 def read_sequence(path: str) -> Sequence:
     """Parse a sequence.tsv; cloud paths become absolute."""
     base = os.path.dirname(os.path.abspath(path))
-    frags = []
-    with open(path, encoding="utf-8") as f:
-        header = f.readline().rstrip("\r\n").split("\t")
-        col = {c.strip(): i for i, c in enumerate(header)}
-        missing = [c for c in ("name", "cloud", "world_from_fragment") if c not in col]
-        if missing:
-            raise ValueError(f"{path}: header lacks {missing}")
-        for lineno, line in enumerate(f, start=2):
-            line = line.rstrip("\r\n")
-            if not line.strip() or line.startswith("#"):
-                continue
-            fld = line.split("\t")
-            t = np.array([float(x) for x in fld[col["world_from_fragment"]].split()], dtype=np.float64)
-            if t.size != 16:
-                raise ValueError(f"{path}:{lineno}: world_from_fragment needs 16 numbers, got {t.size}")
-            frags.append(Fragment(fld[col["name"]], os.path.normpath(os.path.join(base, fld[col["cloud"]])),
-                                  t.reshape(4, 4)))
+    frags = [Fragment(r["name"], os.path.normpath(os.path.join(base, r["cloud"])), t)
+             for _, r, t in read_tsv(path, ["name", "cloud", "world_from_fragment"], "world_from_fragment")]
     if len(frags) < 2:
         raise ValueError(f"{path}: a sequence needs two or more fragments")
     label = os.path.basename(os.path.dirname(os.path.abspath(path))) or os.path.basename(path)
@@ -316,10 +304,6 @@ def run_dfc_once(binary: str, seq: Sequence, seed: int, threads: int, extra: lis
                "own_check": None if mine is None else {"ate_cm": 100 * mine[0], "rotation_rmse_deg": mine[1],
                                                        "rotation_max_deg": mine[2]}})
     return run, warnings
-
-
-def fmt(x: float | None, digits: int) -> str:
-    return "-" if x is None else f"{x:.{digits}f}"
 
 
 def report(runs: list[Run], seqs: list[Sequence], methods: list[str], seeds: list[int]) -> str:
