@@ -299,20 +299,24 @@ mod tests {
         m
     }
 
+    /// Every pair's exact measurement, each worth 1000 points.
+    fn exact_edges(truth: &[Transform]) -> Vec<Edge> {
+        let n = truth.len();
+        (0..n)
+            .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+            .map(|(i, j)| Edge {
+                target: i,
+                source: j,
+                target_from_source: truth[i].inverse() * truth[j],
+                information: info(1000.0),
+            })
+            .collect()
+    }
+
     #[test]
     fn recovers_poses_from_consistent_edges() {
         let truth: Vec<Transform> = (0..6).map(pose).collect();
-        let mut edges = Vec::new();
-        for i in 0..6 {
-            for j in i + 1..6 {
-                edges.push(Edge {
-                    target: i,
-                    source: j,
-                    target_from_source: truth[i].inverse() * truth[j],
-                    information: info(1000.0),
-                });
-            }
-        }
+        let edges = exact_edges(&truth);
         // Start from a perturbation of the truth.
         let mut poses: Vec<Transform> = truth
             .iter()
@@ -330,17 +334,7 @@ mod tests {
     #[test]
     fn a_wrong_edge_gets_a_low_weight() {
         let truth: Vec<Transform> = (0..5).map(pose).collect();
-        let mut edges = Vec::new();
-        for i in 0..5 {
-            for j in i + 1..5 {
-                edges.push(Edge {
-                    target: i,
-                    source: j,
-                    target_from_source: truth[i].inverse() * truth[j],
-                    information: info(1000.0),
-                });
-            }
-        }
+        let mut edges = exact_edges(&truth);
         let wrong =
             Transform::from_axis_angle([0.0, 0.0, 1.0], 1.5, [1.0, 0.0, 0.0]) * truth[0].inverse() * truth[3];
         edges.push(Edge { target: 0, source: 3, target_from_source: wrong, information: info(3000.0) });
