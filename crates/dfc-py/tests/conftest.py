@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import math
 import os
+import threading
+import time
 from pathlib import Path
-from typing import Optional
+from typing import Any, Callable, Optional
 
 import numpy as np
 import pytest
@@ -17,6 +19,33 @@ REPO = Path(__file__).resolve().parents[3]
 DEMO = REPO / "tests" / "data" / "demo"
 SOURCE_PLY = DEMO / "cloud_bin_1.ply"
 TARGET_PLY = DEMO / "cloud_bin_0.ply"
+
+
+def ticks_during(call: Callable[[], Any]) -> tuple[Any, float, int]:
+    """Runs ``call()`` while another Python thread counts as fast as it can: returns the call's
+    result, its wall time in seconds, and how many ticks the counter made meanwhile (frozen, a
+    handful at most, if the call held the GIL)."""
+    ticks = 0
+    stop = threading.Event()
+
+    def count() -> None:
+        nonlocal ticks
+        while not stop.is_set():
+            ticks += 1
+
+    counter = threading.Thread(target=count)
+    counter.start()
+    try:
+        time.sleep(0.05)
+        before = ticks
+        t0 = time.perf_counter()
+        result = call()
+        call_s = time.perf_counter() - t0
+        during = ticks - before
+    finally:
+        stop.set()
+        counter.join()
+    return result, call_s, during
 
 
 def pose_error(estimate: np.ndarray, truth: np.ndarray) -> tuple[float, float]:

@@ -9,29 +9,11 @@ import time
 import numpy as np
 
 import dfc
+from conftest import ticks_during
 
 
 def test_a_python_thread_keeps_running_during_a_registration(source, target):
-    ticks = 0
-    stop = threading.Event()
-
-    def count() -> None:
-        nonlocal ticks
-        while not stop.is_set():
-            ticks += 1
-
-    counter = threading.Thread(target=count)
-    counter.start()
-    try:
-        time.sleep(0.05)
-        before = ticks
-        t0 = time.perf_counter()
-        r = dfc.register(source, target, preset="indoor")
-        call_s = time.perf_counter() - t0
-        during = ticks - before
-    finally:
-        stop.set()
-        counter.join()
+    r, call_s, during = ticks_during(lambda: dfc.register(source, target, preset="indoor"))
     assert r.verified
     # Pure-Python counting runs at millions of ticks per second; with the GIL held for the whole
     # call the counter would be frozen (a handful of ticks at most, around the switch interval).

@@ -7,8 +7,6 @@ from __future__ import annotations
 import json
 import pickle
 import subprocess
-import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +14,7 @@ import pytest
 
 import dfc
 
-from conftest import REPO, dfc_cli
+from conftest import REPO, dfc_cli, ticks_during
 
 SEQUENCE = REPO / "tests" / "data" / "multiway" / "redkitchen4" / "sequence.tsv"
 
@@ -156,26 +154,7 @@ def test_equals_the_cli(result):
 
 def test_a_python_thread_keeps_running_during_multiway(sequence):
     _, clouds, _ = sequence
-    ticks = 0
-    stop = threading.Event()
-
-    def count() -> None:
-        nonlocal ticks
-        while not stop.is_set():
-            ticks += 1
-
-    counter = threading.Thread(target=count)
-    counter.start()
-    try:
-        time.sleep(0.05)
-        before = ticks
-        t0 = time.perf_counter()
-        m = dfc.register_multiway(clouds[:3], preset="indoor")
-        call_s = time.perf_counter() - t0
-        during = ticks - before
-    finally:
-        stop.set()
-        counter.join()
+    m, call_s, during = ticks_during(lambda: dfc.register_multiway(clouds[:3], preset="indoor"))
     assert all(m.registered)
     # With the GIL held for the whole call the counter would be frozen.
     assert call_s > 0.02
