@@ -53,7 +53,7 @@ pub enum Command {
         after_help = "Examples:\n  dfc solve matches.npy --inlier-threshold-m 0.1\n  dfc solve matches.txt --inlier-threshold-m 0.6 --method ransac --json"
     )]
     Solve(SolveArgs),
-    /// Print the configuration (defaults, a preset, or a config file with flags applied) as TOML.
+    /// Print the configuration (defaults, a preset, or a config file with flags applied) as TOML, every option under its documentation (unit, meaning, choices).
     #[command(after_help = "Example:\n  dfc config --preset outdoor > outdoor.toml")]
     Config(ConfigArgs),
     /// Generate synthetic scan pairs with exact ground truth (a pairs.tsv manifest and PLY files),

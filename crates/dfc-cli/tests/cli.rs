@@ -224,6 +224,9 @@ fn methods_and_presets_are_checked_naming_the_valid_ones() {
     let c = dfc_core::Config::from_toml(&stdout(&o)).unwrap();
     assert_eq!(c.solver.method, dfc_core::Method::Ransac);
     assert_eq!(c.preprocess.auto_voxel_target_points, 5000);
+    // Every option under its documentation; the ones chosen from the data commented out.
+    assert!(stdout(&o).contains("# Most samples.\nmax_iterations = 100000\n"), "{}", stdout(&o));
+    assert!(stdout(&o).contains("\n# voxel_size_m =\n"), "{}", stdout(&o));
     for (bad, want) in [
         (vec!["config", "--method", "icp"], "`geometric`, `sc2`, `ransac` or `dfc`"),
         (vec!["eval", "pairs.tsv", "--methods", "sc2,icp"], "`geometric`, `sc2`, `ransac` or `dfc`"),

@@ -1,8 +1,15 @@
 //! The registration configuration: one serde struct, sections in pipeline order, every field with
-//! its meaning, unit and default. Round-trips through TOML (and JSON).
+//! its meaning, unit and default. Round-trips through TOML (and JSON); [`Config::to_toml_commented`]
+//! (what `dfc config` prints) writes every field with its documentation above it.
 //!
 //! Lengths that scale with the data are given in voxels (`*_voxels`) and turned into metres with
-//! the voxel size in use; the few absolute lengths end in `_m`.
+//! the voxel size in use; the few absolute lengths end in `_m`. Each solver's own settings sit in
+//! their own section (`[solver.sc2]`, `[solver.geometric]`, `[solver.ransac]`; the learned method's
+//! in `[model]`); `[solver]` holds what the consistency solvers share.
+//!
+//! Every section is declared once with the `section!` macro: the field, its documentation and its default
+//! together. The struct's `Default`, the rustdoc line "Default: ..." and the comments of
+//! [`Config::to_toml_commented`] all come from that one declaration.
 
 use serde::{Deserialize, Serialize};
 
@@ -10,101 +17,114 @@ use crate::error::{Error, Result};
 use crate::geometry::NormalOrientation;
 use crate::refine::IcpMethod;
 
-/// The whole configuration of a [`crate::Registrar`].
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
-#[serde(default, deny_unknown_fields)]
-pub struct Config {
-    /// Seed of every random choice (correspondence subsampling, RANSAC). Default 0.
-    pub seed: u64,
-    /// Downsampling.
-    pub preprocess: PreprocessConfig,
-    /// Normals and FPFH.
-    pub features: FeatureConfig,
-    /// Descriptor matching.
-    pub matching: MatchingConfig,
-    /// The robust estimator.
-    pub solver: SolverConfig,
-    /// Deciding whether the result can be trusted.
-    pub verify: VerifyConfig,
-    /// ICP refinement.
-    pub refine: RefineConfig,
-    /// The DFC network (method `dfc` only).
-    pub model: ModelConfig,
-    /// Multiway registration.
-    pub multiway: MultiwayConfig,
+/// Declares one configuration section: a serde struct (missing fields take their defaults,
+/// unknown fields are errors), its `Default` from the `= default` of each field, and
+/// `FIELDS`, each field's name and documentation in declaration order.
+macro_rules! section {
+    (
+        $(#[doc = $sdoc:literal])*
+        pub struct $name:ident {
+            $(
+                $(#[doc = $doc:literal])*
+                pub $field:ident : $ty:ty = $default:expr,
+            )*
+        }
+    ) => {
+        $(#[doc = $sdoc])*
+        #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+        #[serde(default, deny_unknown_fields)]
+        pub struct $name {
+            $(
+                $(#[doc = $doc])*
+                #[doc = ""]
+                #[doc = concat!("Default: `", stringify!($default), "`.")]
+                pub $field: $ty,
+            )*
+        }
+
+        impl Default for $name {
+            fn default() -> Self {
+                Self { $($field: $default,)* }
+            }
+        }
+
+        impl $name {
+            /// Each field's name and documentation (its doc comment, one line per source line),
+            /// in declaration order: the comments `dfc config` prints.
+            pub const FIELDS: &'static [(&'static str, &'static str)] =
+                &[$((stringify!($field), concat!($($doc, "\n"),*)),)*];
+        }
+    };
 }
 
-/// Downsampling settings.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct PreprocessConfig {
-    /// Voxel edge, metres. `None` (default): chosen from the clouds so that the larger one keeps
-    /// about `auto_voxel_target_points` points, and reported in the result.
-    pub voxel_size_m: Option<f64>,
-    /// Target point count after downsampling when the voxel is chosen automatically. Default 20000.
-    pub auto_voxel_target_points: usize,
-    /// Fewest points a cloud may have after downsampling. Default 30.
-    pub min_points: usize,
-}
-
-impl Default for PreprocessConfig {
-    fn default() -> Self {
-        Self { voxel_size_m: None, auto_voxel_target_points: 20_000, min_points: 30 }
+section! {
+    /// The whole configuration of a [`crate::Registrar`].
+    pub struct Config {
+        /// Seed of every random choice (correspondence subsampling, RANSAC).
+        pub seed: u64 = 0,
+        /// Downsampling.
+        pub preprocess: PreprocessConfig = PreprocessConfig::default(),
+        /// Normals and FPFH.
+        pub features: FeatureConfig = FeatureConfig::default(),
+        /// Descriptor matching.
+        pub matching: MatchingConfig = MatchingConfig::default(),
+        /// The robust estimator.
+        pub solver: SolverConfig = SolverConfig::default(),
+        /// Deciding whether the result can be trusted.
+        pub verify: VerifyConfig = VerifyConfig::default(),
+        /// ICP refinement.
+        pub refine: RefineConfig = RefineConfig::default(),
+        /// The DFC network (method `dfc` only).
+        pub model: ModelConfig = ModelConfig::default(),
+        /// Multiway registration.
+        pub multiway: MultiwayConfig = MultiwayConfig::default(),
     }
 }
 
-/// Normal and FPFH settings (the 3DMatch protocol's by default).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct FeatureConfig {
-    /// Normal estimation radius, voxels. Default 2.
-    pub normal_radius_voxels: f64,
-    /// Most neighbours for a normal. Default 30.
-    pub normal_max_neighbors: usize,
-    /// How normals are oriented. Default: towards the cloud's centroid (rigid-invariant).
-    pub normal_orientation: NormalOrientation,
-    /// FPFH radius, voxels. Default 5.
-    pub fpfh_radius_voxels: f64,
-    /// Most neighbours for FPFH. Default 100.
-    pub fpfh_max_neighbors: usize,
-}
-
-impl Default for FeatureConfig {
-    fn default() -> Self {
-        Self {
-            normal_radius_voxels: 2.0,
-            normal_max_neighbors: 30,
-            normal_orientation: NormalOrientation::TowardsCentroid,
-            fpfh_radius_voxels: 5.0,
-            fpfh_max_neighbors: 100,
-        }
+section! {
+    /// Downsampling settings.
+    pub struct PreprocessConfig {
+        /// Voxel edge, metres. Unset: chosen from the clouds so that the larger one keeps about
+        /// `auto_voxel_target_points` points, and reported in the result.
+        pub voxel_size_m: Option<f64> = None,
+        /// Target point count after downsampling when the voxel is chosen automatically.
+        pub auto_voxel_target_points: usize = 20_000,
+        /// Fewest points a cloud may have after downsampling.
+        pub min_points: usize = 30,
     }
 }
 
-/// Descriptor-matching settings.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct MatchingConfig {
-    /// Keep only mutual nearest neighbours. Default false.
-    pub mutual: bool,
-    /// At most this many correspondences, chosen by `selection`. Default 5000.
-    pub max_correspondences: usize,
-    /// Match in both directions (every source descriptor to its nearest target descriptor and
-    /// every target descriptor to its nearest source descriptor) and keep the union. Default false.
-    pub both_directions: bool,
-    /// How the cap chooses: `random` (a seeded uniform subsample) or `ratio` (the lowest
-    /// nearest / second-nearest descriptor distance ratios). Default `random`.
-    pub selection: crate::matching::Selection,
+section! {
+    /// Normal and FPFH settings (the 3DMatch protocol's by default).
+    pub struct FeatureConfig {
+        /// Normal estimation radius, voxels.
+        pub normal_radius_voxels: f64 = 2.0,
+        /// Most neighbours for a normal.
+        pub normal_max_neighbors: usize = 30,
+        /// How normals are oriented: `{ rule = "towards_centroid" }` (of the whole cloud:
+        /// rigid-invariant), `{ rule = "towards_point", point = [x, y, z] }` (a viewpoint in the
+        /// cloud's frame, metres) or `{ rule = "none" }` (the sign PCA gives).
+        pub normal_orientation: NormalOrientation = NormalOrientation::TowardsCentroid,
+        /// FPFH radius, voxels.
+        pub fpfh_radius_voxels: f64 = 5.0,
+        /// Most neighbours for FPFH.
+        pub fpfh_max_neighbors: usize = 100,
+    }
 }
 
-impl Default for MatchingConfig {
-    fn default() -> Self {
-        Self {
-            mutual: false,
-            max_correspondences: 5000,
-            both_directions: false,
-            selection: crate::matching::Selection::Random,
-        }
+section! {
+    /// Descriptor-matching settings.
+    pub struct MatchingConfig {
+        /// Keep only mutual nearest neighbours.
+        pub mutual: bool = false,
+        /// At most this many correspondences, chosen by `selection`.
+        pub max_correspondences: usize = 5000,
+        /// Match in both directions (every source descriptor to its nearest target descriptor and
+        /// every target descriptor to its nearest source descriptor) and keep the union.
+        pub both_directions: bool = false,
+        /// How the cap chooses: `random` (a seeded uniform subsample) or `ratio` (the lowest
+        /// nearest / second-nearest descriptor distance ratios).
+        pub selection: crate::matching::Selection = crate::matching::Selection::Random,
     }
 }
 
@@ -187,56 +207,62 @@ pub fn one_of<const N: usize>(names: [&str; N], quote: char) -> String {
     }
 }
 
-/// Robust-estimator settings.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct SolverConfig {
-    /// The estimator: `sc2`, `geometric`, `dfc` or `ransac`. Default `sc2`.
-    pub method: Method,
-    /// Consistency solver: seeds `N_S`. Default 200.
-    pub num_seeds: usize,
-    /// Consistency solver: correspondences per seed, k. Default 40.
-    pub k: usize,
-    /// Consistency solver: length-consistency scale sigma, in units of the inlier threshold. Default 1.
-    pub sigma_tau: f64,
-    /// Consistency solver: seed non-maximum-suppression radius, in units of the inlier threshold
-    /// (0 disables it). Default 1.
-    pub nms_radius_tau: f64,
-    /// Consistency solver: power iterations for each principal vector. Default 20.
-    pub power_iterations: usize,
-    /// Consistency solver: reweighted refinement steps of the best hypothesis. Default 20.
-    pub refine_iterations: usize,
-    /// Consistency solver: seed scores (compatibility degrees) estimated from every n-th
-    /// correspondence (n*n/stride pairs instead of n*n/2), then exact for the 3 x `num_seeds`
-    /// best estimates (1: exact for all). Faster, but loses pairs (BENCHMARKS.md). Default 1.
-    pub degree_stride: usize,
-    /// Second-order solver: seed candidates (the highest first-order degrees) re-ranked by their
-    /// second-order degree before seeds are chosen. Default 1000.
-    pub sc2_candidates: usize,
-    /// RANSAC: most samples. Default 100000.
-    pub ransac_max_iterations: usize,
-    /// RANSAC: early-stop confidence. Default 0.999.
-    pub ransac_confidence: f64,
-    /// RANSAC: edge-length similarity a sample needs. Default 0.9.
-    pub ransac_edge_ratio: f64,
+section! {
+    /// Robust-estimator settings: the method, what the consistency solvers (`sc2`, `geometric`
+    /// and `dfc`'s spatial half) share, and each method's own section.
+    pub struct SolverConfig {
+        /// The estimator: `sc2`, `geometric`, `dfc` or `ransac`.
+        pub method: Method = Method::Sc2,
+        /// Consistency solvers: seeds `N_S`.
+        pub num_seeds: usize = 200,
+        /// Consistency solvers: correspondences per seed, k.
+        pub k: usize = 40,
+        /// Consistency solvers: length-consistency scale sigma, in units of the inlier threshold.
+        pub sigma_tau: f64 = 1.0,
+        /// Consistency solvers: seed non-maximum-suppression radius, in units of the inlier
+        /// threshold (0 disables it).
+        pub nms_radius_tau: f64 = 1.0,
+        /// Consistency solvers: power iterations for each principal vector.
+        pub power_iterations: usize = 20,
+        /// Consistency solvers: reweighted refinement steps of the best hypothesis.
+        pub refine_iterations: usize = 20,
+        /// Method `sc2`'s own settings.
+        pub sc2: Sc2Config = Sc2Config::default(),
+        /// Method `geometric`'s own settings.
+        pub geometric: GeometricConfig = GeometricConfig::default(),
+        /// Method `ransac`'s settings.
+        pub ransac: RansacConfig = RansacConfig::default(),
+    }
 }
 
-impl Default for SolverConfig {
-    fn default() -> Self {
-        Self {
-            method: Method::Sc2,
-            num_seeds: 200,
-            k: 40,
-            sigma_tau: 1.0,
-            nms_radius_tau: 1.0,
-            power_iterations: 20,
-            refine_iterations: 20,
-            degree_stride: 1,
-            sc2_candidates: 1000,
-            ransac_max_iterations: 100_000,
-            ransac_confidence: 0.999,
-            ransac_edge_ratio: 0.9,
-        }
+section! {
+    /// The second-order solver's own settings (method `sc2`).
+    pub struct Sc2Config {
+        /// Seed candidates (the highest first-order degrees) re-ranked by their second-order
+        /// degree before seeds are chosen.
+        pub candidates: usize = 1000,
+    }
+}
+
+section! {
+    /// The first-order consistency solver's own settings (method `geometric`).
+    pub struct GeometricConfig {
+        /// Seed scores (compatibility degrees) estimated from every n-th correspondence
+        /// (n*n/stride pairs instead of n*n/2), then exact for the 3 x `num_seeds` best
+        /// estimates (1: exact for all). Faster, but loses pairs (BENCHMARKS.md).
+        pub degree_stride: usize = 1,
+    }
+}
+
+section! {
+    /// RANSAC's settings (method `ransac`).
+    pub struct RansacConfig {
+        /// Most samples.
+        pub max_iterations: usize = 100_000,
+        /// Early-stop confidence.
+        pub confidence: f64 = 0.999,
+        /// Edge-length similarity a sample needs.
+        pub edge_ratio: f64 = 0.9,
     }
 }
 
@@ -257,7 +283,7 @@ impl SolverConfig {
             inlier_threshold_m: tau_m,
             power_iterations: self.power_iterations,
             refine_iterations: self.refine_iterations,
-            degree_stride: self.degree_stride,
+            degree_stride: self.geometric.degree_stride,
         }
     }
 
@@ -272,98 +298,67 @@ impl SolverConfig {
             inlier_threshold_m: tau_m,
             power_iterations: self.power_iterations,
             refine_iterations: self.refine_iterations,
-            candidates: self.sc2_candidates,
+            candidates: self.sc2.candidates,
         }
     }
 }
 
-/// Verification settings.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct VerifyConfig {
-    /// Inlier threshold tau, metres. `None` (default): 2 x the voxel size (0.10 m at the indoor
-    /// 0.05 m voxel, 0.60 m at the outdoor 0.30 m voxel, as the paper).
-    pub inlier_threshold_m: Option<f64>,
-    /// Fewest inlier correspondences for a verified result. Default 12.
-    pub min_inliers: usize,
-    /// Largest ratio of the inliers of the best distinct runner-up pose to the winner's for a
-    /// verified result (above it the correspondences support two answers about equally: a
-    /// symmetric or repetitive scene, or a winner no clearer of chance than a second answer).
-    /// Default 0.65, calibrated on the visible real and cropped-real sets (BENCHMARKS.md).
-    pub max_runner_up_ratio: f64,
-}
-
-impl Default for VerifyConfig {
-    fn default() -> Self {
-        Self { inlier_threshold_m: None, min_inliers: 12, max_runner_up_ratio: 0.65 }
+section! {
+    /// Verification settings.
+    pub struct VerifyConfig {
+        /// Inlier threshold tau, metres. Unset: 2 x the voxel size (0.10 m at the indoor 0.05 m
+        /// voxel, 0.60 m at the outdoor 0.30 m voxel, as the paper).
+        pub inlier_threshold_m: Option<f64> = None,
+        /// Fewest inlier correspondences for a verified result.
+        pub min_inliers: usize = 12,
+        /// Largest ratio of the runner-up's inliers (the most correspondences another hypothesis
+        /// explains beyond the winner's) to the winner's for a verified result: above it the
+        /// correspondences support two answers about equally (a symmetric or repetitive scene, or
+        /// a winner no clearer of chance than a second answer). Calibrated on the visible real and
+        /// cropped-real sets (BENCHMARKS.md).
+        pub max_runner_up_ratio: f64 = 0.65,
     }
 }
 
-/// Multiway registration (`dfc multiway`): the stages after pairwise registration.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct MultiwayConfig {
-    /// A triangle of edges is consistent when composing two of them moves the third fragment's
-    /// points within this many inlier thresholds (RMS) of where the third edge puts them.
-    pub triangle_tolerance_taus: f64,
-    /// The line process's scale: an edge whose residual moves its overlap points by this many
-    /// inlier thresholds (RMS) gets weight 1/4.
-    pub line_process_taus: f64,
-    /// Edges whose line-process weight ends below this are pruned (`Open3D`'s
-    /// `edge_prune_threshold`).
-    pub prune_weight: f64,
-    /// Information matrices count the target points with a moved source point within this many
-    /// voxels (`Open3D` uses 1.5).
-    pub information_distance_voxels: f64,
-    /// Levenberg-Marquardt iterations per optimisation, at most.
-    pub max_iterations: usize,
-    /// The final refinement: every kept edge re-measured by ICP between the fragments
-    /// downsampled with this fraction of the voxel size, from the pose graph's relative pose,
-    /// then the graph optimised once more (0: no refinement).
-    pub refine_voxel_ratio: f64,
-}
-
-impl Default for MultiwayConfig {
-    fn default() -> Self {
-        Self {
-            triangle_tolerance_taus: 3.0,
-            line_process_taus: 1.0,
-            prune_weight: 0.25,
-            information_distance_voxels: 1.5,
-            max_iterations: 100,
-            refine_voxel_ratio: 0.5,
-        }
+section! {
+    /// Multiway registration (`dfc multiway`): the stages after pairwise registration.
+    pub struct MultiwayConfig {
+        /// A triangle of edges is consistent when composing two of them moves the third fragment's
+        /// points within this many inlier thresholds (RMS) of where the third edge puts them.
+        pub triangle_tolerance_taus: f64 = 3.0,
+        /// The line process's scale: an edge whose residual moves its overlap points by this many
+        /// inlier thresholds (RMS) gets weight 1/4.
+        pub line_process_taus: f64 = 1.0,
+        /// Edges whose line-process weight ends below this are pruned (`Open3D`'s
+        /// `edge_prune_threshold`).
+        pub prune_weight: f64 = 0.25,
+        /// Information matrices count the target points with a moved source point within this many
+        /// voxels (`Open3D` uses 1.5).
+        pub information_distance_voxels: f64 = 1.5,
+        /// Levenberg-Marquardt iterations per optimisation, at most.
+        pub max_iterations: usize = 100,
+        /// The final refinement: every kept edge re-measured by ICP between the fragments
+        /// downsampled with this fraction of the voxel size, from the pose graph's relative pose,
+        /// then the graph optimised once more (0: no refinement).
+        pub refine_voxel_ratio: f64 = 0.5,
     }
 }
 
-/// ICP refinement settings.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct RefineConfig {
-    /// Run ICP after the solver. Default true.
-    pub enabled: bool,
-    /// Error metric. Default point-to-plane.
-    pub method: IcpMethod,
-    /// Pairs farther apart are ignored, voxels. Default 1.5.
-    pub max_correspondence_distance_voxels: f64,
-    /// Most ICP iterations. Default 30.
-    pub max_iterations: usize,
-    /// ICP stops when an update rotates by less than this, radians. Default 1e-6.
-    pub tolerance_rad: f64,
-    /// ... and translates by less than this, metres. Default 1e-6.
-    pub tolerance_m: f64,
-}
-
-impl Default for RefineConfig {
-    fn default() -> Self {
-        Self {
-            enabled: true,
-            method: IcpMethod::PointToPlane,
-            max_correspondence_distance_voxels: 1.5,
-            max_iterations: 30,
-            tolerance_rad: 1e-6,
-            tolerance_m: 1e-6,
-        }
+section! {
+    /// ICP refinement settings.
+    pub struct RefineConfig {
+        /// Run ICP after the solver.
+        pub enabled: bool = true,
+        /// Error metric: `point_to_plane` or `point_to_point`.
+        pub method: IcpMethod = IcpMethod::PointToPlane,
+        /// Pairs farther apart are ignored, voxels.
+        pub max_correspondence_distance_voxels: f64 = 1.5,
+        /// Most ICP iterations.
+        pub max_iterations: usize = 30,
+        /// ICP stops when an update rotates by less than this, radians ...
+        pub tolerance_rad: f64 = 1e-6,
+        /// ... and translates by less than this, metres.
+        pub tolerance_m: f64 = 1e-6,
     }
 }
 
@@ -381,32 +376,34 @@ impl RefineConfig {
     }
 }
 
-/// The DFC network and how deep feature matching uses it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct ModelConfig {
-    /// The ONNX model file. `None` (default): the shipped model for the data, `dfc_indoor.onnx`
-    /// when the inlier threshold is under 0.3 m and `dfc_outdoor.onnx` otherwise, looked for in
-    /// `DFC_MODEL_DIR`, next to the executable (and its `models/` folder), the repository's
-    /// `models/`, and the Python package's `models/`.
-    pub path: Option<std::path::PathBuf>,
-    /// The ONNX Runtime shared library (a file or a folder). `None` (default): searched (see
-    /// [`crate::model::find_onnxruntime`]).
-    pub onnxruntime_path: Option<std::path::PathBuf>,
-    /// ONNX Runtime intra-op threads; 0 (default): all cores.
-    pub threads: usize,
-    /// How each seed's consistency matrix becomes weights. Default power iteration.
-    pub weighting: crate::solver::dfm::Weighting,
-    /// Feature-consistency scale sigma on unit features (`e = max(0, 1 - d^2 / sigma^2)`). Default 1.
-    pub feature_sigma: f64,
-    /// Spatial non-maximum suppression of the network's seeds, in units of the inlier threshold
-    /// (0: none, the paper's one-shot top-N_S). Default 0.
-    pub seed_nms_radius_tau: f64,
-    /// Where each seed's local set and consistency come from: `feature` (the paper: its k
-    /// nearest in the network's feature space, feature consistency), `spatial` (the learning-free
-    /// solver's spatial compatibility, with the network's seeds) or `both` (default: both
-    /// hypotheses per seed, verified together; see ARCHITECTURE.md).
-    pub local_sets: LocalSets,
+section! {
+    /// The DFC network and how deep feature matching uses it (method `dfc`'s section).
+    pub struct ModelConfig {
+        /// The ONNX model file. Unset: the shipped model for the data, `dfc_indoor.onnx` when the
+        /// inlier threshold is under 0.3 m and `dfc_outdoor.onnx` otherwise, looked for in
+        /// `DFC_MODEL_DIR`, next to the executable (and its `models/` folder), the repository's
+        /// `models/`, and the Python package's `models/`.
+        pub path: Option<std::path::PathBuf> = None,
+        /// The ONNX Runtime shared library (a file or a folder). Unset: searched
+        /// (`ORT_DYLIB_PATH`, next to the executable, `third_party/onnxruntime`, the
+        /// `onnxruntime` Python package; see `dfc_core::model::find_onnxruntime`).
+        pub onnxruntime_path: Option<std::path::PathBuf> = None,
+        /// ONNX Runtime intra-op threads; 0: all cores.
+        pub threads: usize = 0,
+        /// How each seed's consistency matrix becomes weights: `power` (power iteration) or
+        /// `eigenvector` (the exact eigenvector, f64).
+        pub weighting: crate::solver::dfm::Weighting = crate::solver::dfm::Weighting::Power,
+        /// Feature-consistency scale sigma on unit features (`e = max(0, 1 - d^2 / sigma^2)`).
+        pub feature_sigma: f64 = 1.0,
+        /// Spatial non-maximum suppression of the network's seeds, in units of the inlier
+        /// threshold (0: none, the paper's one-shot top-N_S).
+        pub seed_nms_radius_tau: f64 = 0.0,
+        /// Where each seed's local set and consistency come from: `feature` (the paper: its k
+        /// nearest in the network's feature space, feature consistency), `spatial` (the
+        /// learning-free solver's spatial compatibility, with the network's seeds) or `both`
+        /// (both hypotheses per seed, verified together; see ARCHITECTURE.md).
+        pub local_sets: LocalSets = LocalSets::Both,
+    }
 }
 
 /// Where a seed's local set comes from under method `dfc` (see [`ModelConfig::local_sets`]).
@@ -420,20 +417,6 @@ pub enum LocalSets {
     /// Both, from the same seeds: the verified hypothesis with more inliers (ties: feature).
     #[default]
     Both,
-}
-
-impl Default for ModelConfig {
-    fn default() -> Self {
-        Self {
-            path: None,
-            onnxruntime_path: None,
-            threads: 0,
-            weighting: crate::solver::dfm::Weighting::Power,
-            feature_sigma: 1.0,
-            seed_nms_radius_tau: 0.0,
-            local_sets: LocalSets::Both,
-        }
-    }
 }
 
 /// A built-in starting configuration for a kind of data (see [`Config::preset`]).
@@ -523,6 +506,25 @@ impl Config {
         toml::to_string_pretty(self).map_err(|e| Error::Config(e.to_string()))
     }
 
+    /// The configuration as TOML with every field's documentation above it, sections in
+    /// pipeline order; unset optional fields (chosen from the data) appear commented out. Parses
+    /// back to the same configuration (`dfc config` prints this).
+    ///
+    /// # Errors
+    /// [`Error::Config`] if serialisation fails (it does not for valid configs).
+    pub fn to_toml_commented(&self) -> Result<String> {
+        let value = toml::Value::try_from(self).map_err(|e| Error::Config(e.to_string()))?;
+        let toml::Value::Table(table) = value else {
+            return Err(Error::Config("the configuration is not a table".into()));
+        };
+        let mut out = String::new();
+        write_section(&mut out, "", &table);
+        while out.ends_with("\n\n") {
+            out.pop();
+        }
+        Ok(out)
+    }
+
     /// Checks every value's range.
     ///
     /// # Errors
@@ -558,11 +560,11 @@ impl Config {
         if !(0.0..=1.0).contains(&self.verify.max_runner_up_ratio) {
             return Err(Error::Config("`verify.max_runner_up_ratio` must be in [0, 1]".into()));
         }
-        if !(0.0..1.0).contains(&self.solver.ransac_confidence) {
-            return Err(Error::Config("`solver.ransac_confidence` must be in [0, 1)".into()));
+        if !(0.0..1.0).contains(&self.solver.ransac.confidence) {
+            return Err(Error::Config("`solver.ransac.confidence` must be in [0, 1)".into()));
         }
-        if !(0.0..=1.0).contains(&self.solver.ransac_edge_ratio) {
-            return Err(Error::Config("`solver.ransac_edge_ratio` must be in [0, 1]".into()));
+        if !(0.0..=1.0).contains(&self.solver.ransac.edge_ratio) {
+            return Err(Error::Config("`solver.ransac.edge_ratio` must be in [0, 1]".into()));
         }
         for (name, v) in [
             ("preprocess.auto_voxel_target_points", self.preprocess.auto_voxel_target_points),
@@ -571,8 +573,8 @@ impl Config {
             ("matching.max_correspondences", self.matching.max_correspondences),
             ("solver.num_seeds", self.solver.num_seeds),
             ("solver.k", self.solver.k),
-            ("solver.degree_stride", self.solver.degree_stride),
-            ("solver.sc2_candidates", self.solver.sc2_candidates),
+            ("solver.geometric.degree_stride", self.solver.geometric.degree_stride),
+            ("solver.sc2.candidates", self.solver.sc2.candidates),
         ] {
             if v == 0 {
                 return Err(Error::Config(format!("`{name}` must be at least 1")));
@@ -593,9 +595,9 @@ impl Config {
             ("solver.k", self.solver.k, 10_000),
             ("solver.power_iterations", self.solver.power_iterations, 10_000),
             ("solver.refine_iterations", self.solver.refine_iterations, 10_000),
-            ("solver.degree_stride", self.solver.degree_stride, 1_000_000),
-            ("solver.sc2_candidates", self.solver.sc2_candidates, 10_000_000),
-            ("solver.ransac_max_iterations", self.solver.ransac_max_iterations, 1_000_000_000),
+            ("solver.geometric.degree_stride", self.solver.geometric.degree_stride, 1_000_000),
+            ("solver.sc2.candidates", self.solver.sc2.candidates, 10_000_000),
+            ("solver.ransac.max_iterations", self.solver.ransac.max_iterations, 1_000_000_000),
             ("refine.max_iterations", self.refine.max_iterations, 10_000),
             ("model.threads", self.model.threads, MAX_THREADS),
         ] {
@@ -643,6 +645,81 @@ pub const MAX_NEIGHBORS: usize = 10_000;
 /// The most threads a setting may ask for (`model.threads`, the CLI's `--threads`).
 pub const MAX_THREADS: usize = 1024;
 
+/// The documented fields of the section at `path` (`""` for the top level, `"solver.sc2"` for a
+/// nested one), if `path` is a section.
+fn section_fields(path: &str) -> Option<&'static [(&'static str, &'static str)]> {
+    Some(match path {
+        "" => Config::FIELDS,
+        "preprocess" => PreprocessConfig::FIELDS,
+        "features" => FeatureConfig::FIELDS,
+        "matching" => MatchingConfig::FIELDS,
+        "solver" => SolverConfig::FIELDS,
+        "solver.sc2" => Sc2Config::FIELDS,
+        "solver.geometric" => GeometricConfig::FIELDS,
+        "solver.ransac" => RansacConfig::FIELDS,
+        "verify" => VerifyConfig::FIELDS,
+        "refine" => RefineConfig::FIELDS,
+        "model" => ModelConfig::FIELDS,
+        "multiway" => MultiwayConfig::FIELDS,
+        _ => return None,
+    })
+}
+
+/// `doc` as TOML comment lines (rustdoc's leading space and link brackets dropped).
+fn write_comment(out: &mut String, doc: &str) {
+    for line in doc.lines() {
+        let line = line.strip_prefix(' ').unwrap_or(line).replace("[`", "`").replace("`]", "`");
+        if line.is_empty() {
+            out.push_str("#\n");
+        } else {
+            out.push_str("# ");
+            out.push_str(&line);
+            out.push('\n');
+        }
+    }
+}
+
+/// A TOML value on one line (tables inline).
+fn inline(v: &toml::Value) -> String {
+    match v {
+        toml::Value::Array(a) => format!("[{}]", a.iter().map(inline).collect::<Vec<_>>().join(", ")),
+        toml::Value::Table(t) => {
+            let kv: Vec<String> = t.iter().map(|(k, x)| format!("{k} = {}", inline(x))).collect();
+            format!("{{ {} }}", kv.join(", "))
+        }
+        other => other.to_string(),
+    }
+}
+
+/// Writes the section at `path` (its values, then its sub-sections), every field under its
+/// documentation; an unset optional field as a commented-out line.
+fn write_section(out: &mut String, path: &str, table: &toml::Table) {
+    use std::fmt::Write as _;
+    let Some(fields) = section_fields(path) else { return };
+    let child = |name: &str| if path.is_empty() { name.to_owned() } else { format!("{path}.{name}") };
+    let mut subsections = Vec::new();
+    for (name, doc) in fields {
+        match table.get(*name) {
+            Some(toml::Value::Table(t)) if section_fields(&child(name)).is_some() => {
+                subsections.push((*name, *doc, t));
+            }
+            Some(v) => {
+                write_comment(out, doc);
+                let _ = write!(out, "{name} = {}\n\n", inline(v));
+            }
+            None => {
+                write_comment(out, doc);
+                let _ = write!(out, "# {name} =\n\n");
+            }
+        }
+    }
+    for (name, doc, t) in subsections {
+        write_comment(out, doc);
+        let _ = write!(out, "[{}]\n\n", child(name));
+        write_section(out, &child(name), t);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -654,6 +731,45 @@ mod tests {
             let text = c.to_toml().unwrap();
             assert_eq!(Config::from_toml(&text).unwrap(), c, "{text}");
         }
+    }
+
+    #[test]
+    fn commented_toml_parses_back_and_documents_every_field() {
+        let mut custom = Config::preset(Preset::Outdoor);
+        custom.model.path = Some("m.onnx".into());
+        custom.features.normal_orientation = NormalOrientation::TowardsPoint([1.0, 2.0, 3.5]);
+        custom.refine.tolerance_m = 1e-9;
+        for c in [Config::default(), Config::preset(Preset::Indoor), Config::preset(Preset::Object), custom] {
+            let text = c.to_toml_commented().unwrap();
+            assert_eq!(Config::from_toml(&text).unwrap(), c, "{text}");
+        }
+        // Every field of every section is printed under its comment, the unset ones commented out.
+        let text = Config::default().to_toml_commented().unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        let mut sections = vec![("", Config::FIELDS)];
+        while let Some((path, fields)) = sections.pop() {
+            let header = format!("[{path}]");
+            let start = if path.is_empty() { 0 } else { lines.iter().position(|l| *l == header).unwrap() };
+            let end = lines[start + 1..]
+                .iter()
+                .position(|l| l.starts_with('['))
+                .map_or(lines.len(), |e| start + 1 + e);
+            for (name, doc) in fields {
+                let child = if path.is_empty() { (*name).to_owned() } else { format!("{path}.{name}") };
+                assert!(!doc.trim().is_empty(), "{child} has no documentation");
+                if let Some(sub) = section_fields(&child) {
+                    sections.push((Box::leak(child.into_boxed_str()), sub));
+                    continue;
+                }
+                let at = lines[start..end]
+                    .iter()
+                    .position(|l| l.starts_with(&format!("{name} = ")) || *l == format!("# {name} ="))
+                    .unwrap_or_else(|| panic!("{child} not printed:\n{text}"));
+                assert!(lines[start + at - 1].starts_with('#'), "{child} has no comment above it");
+            }
+        }
+        assert!(text.contains("# voxel_size_m =\n"), "{text}");
+        assert!(text.contains("[solver.sc2]\n"), "{text}");
     }
 
     #[test]

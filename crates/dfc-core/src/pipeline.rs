@@ -568,9 +568,9 @@ impl Registrar {
             Method::Ransac => ransac::solve(
                 corr,
                 &RansacParams {
-                    max_iterations: s.ransac_max_iterations,
-                    confidence: s.ransac_confidence,
-                    edge_ratio: s.ransac_edge_ratio,
+                    max_iterations: s.ransac.max_iterations,
+                    confidence: s.ransac.confidence,
+                    edge_ratio: s.ransac.edge_ratio,
                     inlier_threshold_m: tau_m,
                     seed: self.config.seed,
                 },

@@ -34,7 +34,7 @@ pub fn run(cli: &Cli) -> Result<u8> {
             if let Some(m) = args.method {
                 config.solver.method = m;
             }
-            print!("{}", config.to_toml()?);
+            println!("{}", config.to_toml_commented()?);
             Ok(0)
         }
     }
