@@ -141,3 +141,26 @@ fn two_equally_supported_poses_are_ambiguous_one_is_not() {
         );
     }
 }
+
+#[test]
+fn the_wide_search_runs_only_when_the_first_answer_is_not_clear() {
+    let truth = Transform::from_axis_angle([0.1, 0.2, 1.0], 0.9, [0.5, -0.4, 0.2]);
+    let half_turn = Transform::from_axis_angle([0.0, 0.0, 1.0], std::f64::consts::PI, [0.0, 0.0, 0.0]);
+    let twin = truth * half_turn;
+    let clear = two_pose_correspondences(3000, 150, 0, &truth, &twin);
+    let ambiguous = two_pose_correspondences(3000, 150, 140, &truth, &twin);
+    let registrar = Registrar::new(config(Method::Sc2)).unwrap();
+    let one = registrar.solve_correspondences(&clear, 0.1).unwrap();
+    assert!(one.verified && !one.wide_search, "clear: {:?}", one.reason);
+    let two = registrar.solve_correspondences(&ambiguous, 0.1).unwrap();
+    // The wider search finds the same two poses: still refused.
+    assert!(two.wide_search && !two.verified, "ambiguous: {:?}", two.reason);
+    let mut off = config(Method::Sc2);
+    off.solver.sc2.wide_search = false;
+    let first = Registrar::new(off).unwrap().solve_correspondences(&ambiguous, 0.1).unwrap();
+    assert!(!first.wide_search && !first.verified, "wide search off: {:?}", first.reason);
+    // Other methods never search twice.
+    let g =
+        Registrar::new(config(Method::Geometric)).unwrap().solve_correspondences(&ambiguous, 0.1).unwrap();
+    assert!(!g.wide_search);
+}

@@ -241,6 +241,18 @@ section! {
         /// Seed candidates (the highest first-order degrees) re-ranked by their second-order
         /// degree before seeds are chosen.
         pub candidates: usize = 1000,
+        /// Search again, wider, when the first answer is not clearly trusted: not verified, or
+        /// its runner-up ratio above `wide_search_above_ratio`. The wide search's answer (and its
+        /// verification) replaces the first. It runs on hard pairs only (low overlap), where the
+        /// true pose's few inliers hold none of the first search's seeds (BENCHMARKS.md).
+        pub wide_search: bool = true,
+        /// The runner-up ratio (see `verify.max_runner_up_ratio`) above which a verified first
+        /// answer still gets the wide search.
+        pub wide_search_above_ratio: f64 = 0.5,
+        /// Seeds of the wide search.
+        pub wide_num_seeds: usize = 1000,
+        /// Seed candidates of the wide search.
+        pub wide_candidates: usize = 5000,
     }
 }
 
@@ -284,6 +296,17 @@ impl SolverConfig {
             power_iterations: self.power_iterations,
             refine_iterations: self.refine_iterations,
             degree_stride: self.geometric.degree_stride,
+        }
+    }
+
+    /// The second-order solver's wide-search parameters at inlier threshold `tau_m` (more seeds
+    /// and candidates, see [`Sc2Config::wide_search`]).
+    #[must_use]
+    pub fn sc2_wide_params(&self, tau_m: f64) -> crate::solver::sc2::Sc2Params {
+        crate::solver::sc2::Sc2Params {
+            num_seeds: self.sc2.wide_num_seeds,
+            candidates: self.sc2.wide_candidates,
+            ..self.sc2_params(tau_m)
         }
     }
 
@@ -337,6 +360,9 @@ section! {
         pub information_distance_voxels: f64 = 1.5,
         /// Levenberg-Marquardt iterations per optimisation, at most.
         pub max_iterations: usize = 100,
+        /// Pairwise registration runs the `sc2` wide search (`solver.sc2.wide_search`) too. Off:
+        /// most pairs of a sequence do not overlap, so it would run on most of them.
+        pub wide_search: bool = false,
         /// The final refinement: every kept edge re-measured by ICP between the fragments
         /// downsampled with this fraction of the voxel size, from the pose graph's relative pose,
         /// then the graph optimised once more (0: no refinement).
@@ -557,6 +583,9 @@ impl Config {
         if !(self.model.seed_nms_radius_tau.is_finite() && self.model.seed_nms_radius_tau >= 0.0) {
             return Err(Error::Config("`model.seed_nms_radius_tau` must be >= 0".into()));
         }
+        if !(0.0..=1.0).contains(&self.solver.sc2.wide_search_above_ratio) {
+            return Err(Error::Config("`solver.sc2.wide_search_above_ratio` must be in [0, 1]".into()));
+        }
         if !(0.0..=1.0).contains(&self.verify.max_runner_up_ratio) {
             return Err(Error::Config("`verify.max_runner_up_ratio` must be in [0, 1]".into()));
         }
@@ -575,6 +604,8 @@ impl Config {
             ("solver.k", self.solver.k),
             ("solver.geometric.degree_stride", self.solver.geometric.degree_stride),
             ("solver.sc2.candidates", self.solver.sc2.candidates),
+            ("solver.sc2.wide_num_seeds", self.solver.sc2.wide_num_seeds),
+            ("solver.sc2.wide_candidates", self.solver.sc2.wide_candidates),
         ] {
             if v == 0 {
                 return Err(Error::Config(format!("`{name}` must be at least 1")));
@@ -597,6 +628,8 @@ impl Config {
             ("solver.refine_iterations", self.solver.refine_iterations, 10_000),
             ("solver.geometric.degree_stride", self.solver.geometric.degree_stride, 1_000_000),
             ("solver.sc2.candidates", self.solver.sc2.candidates, 10_000_000),
+            ("solver.sc2.wide_num_seeds", self.solver.sc2.wide_num_seeds, 100_000),
+            ("solver.sc2.wide_candidates", self.solver.sc2.wide_candidates, 10_000_000),
             ("solver.ransac.max_iterations", self.solver.ransac.max_iterations, 1_000_000_000),
             ("refine.max_iterations", self.refine.max_iterations, 10_000),
             ("model.threads", self.model.threads, MAX_THREADS),

@@ -161,6 +161,17 @@ struct Parts<'a> {
     voxel_auto: bool,
     inlier_threshold_m: f64,
     icp: IcpWhen,
+    search: Search,
+}
+
+/// Whether the second-order solver may search a second time, wider (see
+/// [`crate::config::Sc2Config::wide_search`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Search {
+    /// As the configuration says.
+    Configured,
+    /// The first search only.
+    FirstOnly,
 }
 
 /// When [`Registrar::register_described`] runs ICP (if `refine.enabled`).
@@ -191,6 +202,8 @@ pub struct SolveOutcome {
     pub network_ms: f64,
     /// Time spent loading the model (its first use in the process), milliseconds.
     pub model_load_ms: f64,
+    /// Whether the second-order solver searched a second time, wider (its answer is `result`).
+    pub wide_search: bool,
 }
 
 impl Registrar {
@@ -370,6 +383,7 @@ impl Registrar {
         source: &Described,
         target: &Described,
         icp: IcpWhen,
+        search: Search,
     ) -> Result<Registration> {
         let t = Instant::now();
         let corr = self.match_described(source, target)?;
@@ -390,6 +404,7 @@ impl Registrar {
             voxel_auto: false,
             inlier_threshold_m: self.inlier_threshold(voxel),
             icp,
+            search,
         };
         self.finish(&parts, corr, timings)
     }
@@ -419,6 +434,7 @@ impl Registrar {
             voxel_auto,
             inlier_threshold_m,
             icp: IcpWhen::Always,
+            search: Search::Configured,
         };
         self.finish(&parts, correspondences, timings)
     }
@@ -431,7 +447,7 @@ impl Registrar {
         let (voxel, voxel_auto, tau) = (parts.voxel_size_m, parts.voxel_auto, parts.inlier_threshold_m);
 
         let t = Instant::now();
-        let mut outcome = self.solve_correspondences(&corr, tau)?;
+        let mut outcome = self.solve_with(&corr, tau, parts.search)?;
         timings.network_ms = outcome.network_ms;
         timings.model_load_ms = outcome.model_load_ms;
         timings.solver_ms = ms(t) - outcome.network_ms - outcome.model_load_ms;
@@ -559,6 +575,11 @@ impl Registrar {
     /// Method `dfc` only: [`Error::Model`] if the model cannot be found or used,
     /// [`Error::Io`] if its file cannot be read, [`Error::Runtime`] if ONNX Runtime fails.
     pub fn solve_correspondences(&self, corr: &Correspondences, tau_m: f64) -> Result<SolveOutcome> {
+        self.solve_with(corr, tau_m, Search::Configured)
+    }
+
+    /// [`Self::solve_correspondences`], with the wide search allowed or not.
+    fn solve_with(&self, corr: &Correspondences, tau_m: f64, search: Search) -> Result<SolveOutcome> {
         let s = &self.config.solver;
         let mut network_ms = 0.0;
         let mut model_load_ms = 0.0;
@@ -643,8 +664,20 @@ impl Registrar {
             max_runner_up_ratio: self.config.verify.max_runner_up_ratio,
             min_correspondences: if s.method == Method::Dfc { MIN_CORRESPONDENCES } else { 3 },
         };
-        let (verified, reason) = verify(result.as_ref(), corr, tau_m, &policy);
-        Ok(SolveOutcome { result, verified, reason, network_ms, model_load_ms })
+        let (mut verified, mut reason) = verify(result.as_ref(), corr, tau_m, &policy);
+        let mut result = result;
+        let mut wide_search = false;
+        if s.method == Method::Sc2 && s.sc2.wide_search && search == Search::Configured {
+            let clear = result.as_ref().is_some_and(|r| {
+                verified && r.runner_up_inliers as f64 <= s.sc2.wide_search_above_ratio * r.num_inliers as f64
+            });
+            if !clear && corr.len() >= 3 {
+                result = sc2::solve(corr, &s.sc2_wide_params(tau_m));
+                (verified, reason) = verify(result.as_ref(), corr, tau_m, &policy);
+                wide_search = true;
+            }
+        }
+        Ok(SolveOutcome { result, verified, reason, network_ms, model_load_ms, wide_search })
     }
 }
 

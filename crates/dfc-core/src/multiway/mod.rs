@@ -36,7 +36,7 @@ use crate::cloud::PointCloud;
 use crate::config::MultiwayConfig;
 use crate::error::{Error, Result};
 use crate::geometry::{PointIndex, Transform, estimate_normals, voxel_down};
-use crate::pipeline::{Described, IcpWhen, Registrar};
+use crate::pipeline::{Described, IcpWhen, Registrar, Search};
 use crate::refine::icp;
 use pose_graph::{Edge, information_matrix, optimize};
 
@@ -456,12 +456,13 @@ pub fn register_pairs(
     let describe_ms = ms(t0);
 
     let t = Instant::now();
+    let search = if registrar.config().multiway.wide_search { Search::Configured } else { Search::FirstOnly };
     let pairs: Vec<(usize, usize)> = (0..n).flat_map(|i| (i + 1..n).map(move |j| (i, j))).collect();
     let done = AtomicUsize::new(0);
     let edges: Vec<EdgeReport> = pairs
         .par_iter()
         .map(|&(i, j)| {
-            let r = registrar.register_described(&described[j], &described[i], IcpWhen::Never);
+            let r = registrar.register_described(&described[j], &described[i], IcpWhen::Never, search);
             progress(done.fetch_add(1, Ordering::Relaxed) + 1, pairs.len());
             r.map(|r| EdgeReport {
                 target: i,
