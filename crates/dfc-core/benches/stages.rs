@@ -219,6 +219,11 @@ fn solver_sweep(c: &mut Criterion) {
             g.bench_function(format!("sc2_n{n}_inliers{}pct", (inliers * 100.0).round()), |b| {
                 b.iter(|| dfc_core::solver::sc2::solve(black_box(&corr), &sp).unwrap());
             });
+            // The wide search alone (1000 seeds, every candidate): what a hard pair adds.
+            let wide = dfc_core::config::SolverConfig::default().sc2_wide_params(tau);
+            g.bench_function(format!("sc2_wide_n{n}_inliers{}pct", (inliers * 100.0).round()), |b| {
+                b.iter(|| dfc_core::solver::sc2::solve(black_box(&corr), &wide).unwrap());
+            });
         }
         let rp = RansacParams {
             max_iterations: 100_000,
