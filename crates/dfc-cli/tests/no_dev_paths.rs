@@ -68,3 +68,26 @@ fn tracked_text_files_hold_no_development_paths() {
         offences.join("\n")
     );
 }
+
+#[test]
+fn the_models_hold_no_exporter_stack_traces_or_paths() {
+    let root = repository_root();
+    let mut checked = 0usize;
+    for dir in ["models", "models/golden"] {
+        let Ok(entries) = std::fs::read_dir(root.join(dir)) else { continue };
+        for e in entries.flatten() {
+            let path = e.path();
+            if path.extension().and_then(|x| x.to_str()) != Some("onnx") {
+                continue;
+            }
+            let bytes = std::fs::read(&path).unwrap();
+            checked += 1;
+            let has = |needle: &[u8]| bytes.windows(needle.len()).any(|w| w == needle);
+            assert!(!has(b"stack_trace"), "{}: exporter stack traces (run dfc_train.strip)", path.display());
+            for p in patterns() {
+                assert!(!has(p.as_bytes()), "{}: holds {p}", path.display());
+            }
+        }
+    }
+    assert!(checked >= 2, "no model found under models/");
+}

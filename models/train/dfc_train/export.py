@@ -33,9 +33,10 @@ import torch
 from torch import nn
 
 from .data import make_fixture_pair
-from .inference import InferenceNet
 from .dfm import DfmParams, dfm
+from .inference import InferenceNet
 from .network import DfcNet, compatibility_degree, knn_graph, normalise_pair
+from .strip import strip_metadata
 from .train import load_model
 
 INPUT_NAMES = ["correspondences", "tau_m"]
@@ -124,6 +125,8 @@ def export_onnx(net: DfcNet, path: str | Path, n_example: int = 500, knn_input: 
             dynamic_shapes=shapes, external_data=False, verbose=False,
         )
     prog.save(str(path), external_data=False)
+    # The exporter's per-node stack traces name this machine's paths: not shipped (strip.py).
+    strip_metadata(path)
     return path
 
 
