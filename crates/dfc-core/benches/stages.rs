@@ -8,7 +8,7 @@ use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use dfc_core::config::Method;
 use dfc_core::features::compute_fpfh;
 use dfc_core::geometry::PointIndex;
-use dfc_core::geometry::{NormalOrientation, estimate_normals, voxel_down};
+use dfc_core::geometry::{estimate_normals, voxel_down};
 use dfc_core::matching::match_features;
 use dfc_core::refine::{IcpMethod, IcpParams, icp};
 use dfc_core::solver::consistency::{self, ConsistencyParams};
@@ -39,14 +39,24 @@ fn stages(c: &mut Criterion) {
     let si = PointIndex::new(&s.points).unwrap();
     let ti = PointIndex::new(&t.points).unwrap();
     g.throughput(Throughput::Elements(s.len() as u64));
-    g.bench_function("normals", |b| {
-        b.iter(|| estimate_normals(&s.points, &si, 2.0 * voxel, 30, NormalOrientation::TowardsCentroid));
-    });
-    let sn = estimate_normals(&s.points, &si, 2.0 * voxel, 30, NormalOrientation::TowardsCentroid);
-    let tn = estimate_normals(&t.points, &ti, 2.0 * voxel, 30, NormalOrientation::TowardsCentroid);
-    g.bench_function("fpfh", |b| b.iter(|| compute_fpfh(&s.points, &sn, &si, 5.0 * voxel, 100)));
-    let sf = compute_fpfh(&s.points, &sn, &si, 5.0 * voxel, 100);
-    let tf = compute_fpfh(&t.points, &tn, &ti, 5.0 * voxel, 100);
+    // The pipeline's settings (the 3DMatch protocol's), from the config's defaults.
+    let f = dfc_core::config::FeatureConfig::default();
+    let normals = |c: &dfc_core::PointCloud, i: &PointIndex| {
+        estimate_normals(
+            &c.points,
+            i,
+            f.normal_radius_voxels * voxel,
+            f.normal_max_neighbors,
+            f.normal_orientation,
+        )
+    };
+    g.bench_function("normals", |b| b.iter(|| normals(&s, &si)));
+    let (sn, tn) = (normals(&s, &si), normals(&t, &ti));
+    let fpfh = |c: &dfc_core::PointCloud, n: &[[f32; 3]], i: &PointIndex| {
+        compute_fpfh(&c.points, n, i, f.fpfh_radius_voxels * voxel, f.fpfh_max_neighbors)
+    };
+    g.bench_function("fpfh", |b| b.iter(|| fpfh(&s, &sn, &si)));
+    let (sf, tf) = (fpfh(&s, &sn, &si), fpfh(&t, &tn, &ti));
     let opts = dfc_core::config::MatchingConfig::default().options(0);
     g.bench_function("matching_5000", |b| {
         b.iter(|| match_features(&s.points, &sf, &t.points, &tf, &opts).unwrap());
