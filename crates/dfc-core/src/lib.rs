@@ -17,6 +17,8 @@
 //! 7. [`refine::icp()`]: point-to-plane (or point-to-point) ICP from the solver's pose.
 //! 8. [`metrics`]: rotation / translation errors and registration recall against ground truth.
 //!
+//! [`report`] is the output schema of the results (the CLI's `--json`, the Python `to_dict()`).
+//!
 //! # Examples
 //! ```
 //! use dfc_core::{Config, PointCloud, Preset, Registrar, geometry::Transform};
@@ -56,6 +58,7 @@ pub mod model;
 pub mod multiway;
 pub mod pipeline;
 pub mod refine;
+pub mod report;
 pub mod solver;
 
 pub use cloud::{Correspondences, Point, PointCloud};

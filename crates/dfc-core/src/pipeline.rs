@@ -17,6 +17,7 @@ use crate::matching::match_features;
 use crate::model::Network;
 use crate::model::onnx::MIN_CORRESPONDENCES;
 use crate::refine::icp;
+use crate::report::RegistrationReport;
 use crate::solver::SolverResult;
 use crate::solver::compatibility::SoaCorrespondences;
 use crate::solver::consistency;
@@ -51,7 +52,10 @@ pub struct Timings {
 }
 
 /// The result of a registration: a value, whether or not a reliable transform was found.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+///
+/// It serialises as its [`RegistrationReport`] (the output schema of `dfc register --json` and
+/// of the Python `Registration.to_dict()`; the per-correspondence fields are left out).
+#[derive(Debug, Clone, PartialEq)]
 pub struct Registration {
     /// `p_target = T * p_source`.
     pub target_from_source: Transform,
@@ -96,13 +100,17 @@ pub struct Registration {
     /// (see `solver::verify::runner_up_inliers`; 0 for RANSAC, which keeps no hypotheses).
     pub runner_up_inliers: usize,
     /// Per correspondence: inlier under the solver's transform.
-    #[serde(skip)]
     pub inlier_mask: Vec<bool>,
     /// The correspondences themselves.
-    #[serde(skip)]
     pub correspondences: Correspondences,
     /// Wall time per stage.
     pub timings: Timings,
+}
+
+impl Serialize for Registration {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> std::result::Result<S::Ok, S::Error> {
+        RegistrationReport::new(self, None).serialize(serializer)
+    }
 }
 
 /// A configured, reusable registration pipeline. Immutable and `Sync`: share it between threads.
@@ -514,13 +522,26 @@ impl Registrar {
     pub fn register_correspondences(&self, corr: Correspondences, tau_m: f64) -> Result<Registration> {
         let t0 = Instant::now();
         let outcome = self.solve_correspondences(&corr, tau_m)?;
-        let solver_ms = ms(t0);
+        Ok(self.registration_of(outcome, corr, tau_m, ms(t0)))
+    }
+
+    /// The [`Registration`] of an outcome of [`Self::solve_correspondences`] on `corr` with
+    /// inlier threshold `tau_m`, as [`Self::register_correspondences`] returns it; `solver_ms`
+    /// is the time that call took, milliseconds.
+    #[must_use]
+    pub fn registration_of(
+        &self,
+        outcome: SolveOutcome,
+        corr: Correspondences,
+        tau_m: f64,
+        solver_ms: f64,
+    ) -> Registration {
         let n = corr.len();
         let (t, num_inliers, inlier_mask, num_hypotheses, runner_up_inliers) =
             outcome.result.map_or((Transform::IDENTITY, 0, vec![false; n], 0, 0), |r| {
                 (r.target_from_source, r.num_inliers, r.inlier_mask, r.num_hypotheses, r.runner_up_inliers)
             });
-        Ok(Registration {
+        Registration {
             target_from_source: t,
             verified: outcome.verified,
             reason: outcome.reason,
@@ -549,7 +570,7 @@ impl Registrar {
                 total_ms: solver_ms,
                 ..Timings::default()
             },
-        })
+        }
     }
 
     /// Runs the configured solver and verification on given correspondences, with inlier
