@@ -1,58 +1,127 @@
-//! Shared output helpers: the JSON form of a registration, matrices, timings.
+//! Shared output helpers: the `--json` records (the schema of `dfc_core::report`, with what only
+//! the CLI knows around it) and matrices as text.
+//!
+//! Every `--json` line is one record `{"type": ..., "data": {...}}` (JSON Lines).
 
-use dfc_core::Registration;
+use anyhow::Result;
 use dfc_core::geometry::Transform;
-use serde_json::{Value, json};
+use dfc_core::report::{GroundTruthReport, MultiwayReport, RegistrationReport};
+use serde::Serialize;
 
-/// A transform as an array of 4 rows of 4 numbers.
-pub fn matrix_json(t: &Transform) -> Value {
-    json!(t.to_matrix())
-}
-
-/// Per-stage times, milliseconds, rounded to microseconds.
-pub fn timings_json(r: &Registration, load_ms: f64) -> Value {
-    let t = &r.timings;
-    let round = |v: f64| (v * 1000.0).round() / 1000.0;
-    json!({
-        "load": round(load_ms),
-        "downsample": round(t.downsample_ms),
-        "normals": round(t.normals_ms),
-        "features": round(t.features_ms),
-        "matching": round(t.matching_ms),
-        "network": round(t.network_ms),
-        "model_load": round(t.model_load_ms),
-        "solver": round(t.solver_ms),
-        "refine": round(t.refine_ms),
-        "total": round(t.total_ms),
-    })
-}
-
-/// The fields every registration reports, as a JSON object.
-pub fn registration_json(r: &Registration, load_ms: f64) -> serde_json::Map<String, Value> {
-    let v = json!({
-        "target_from_source": matrix_json(&r.target_from_source),
-        "verified": r.verified,
-        "reason": r.reason,
-        "method": r.method.name(),
-        "fitness": r.fitness,
-        "rmse_m": r.rmse_m,
-        "num_correspondences": r.num_correspondences,
-        "num_inliers": r.num_inliers,
-        "runner_up_inliers": r.runner_up_inliers,
-        "overlap_inlier_ratio": r.overlap_inlier_ratio,
-        "inlier_ratio": r.inlier_ratio,
-        "voxel_size_m": r.voxel_size_m,
-        "voxel_auto": r.voxel_auto,
-        "inlier_threshold_m": r.inlier_threshold_m,
-        "num_source_points": r.num_source_points,
-        "num_target_points": r.num_target_points,
-        "icp_iterations": r.icp_iterations,
-        "timings_ms": timings_json(r, load_ms),
-    });
-    match v {
-        Value::Object(m) => m,
-        _ => serde_json::Map::new(),
+/// One JSON Lines record, `{"type": kind, "data": data}`, as a line of text (no newline).
+///
+/// # Errors
+/// If `data` cannot be serialised (it always can: the records hold plain values).
+pub fn record<T: Serialize>(kind: &str, data: &T) -> Result<String> {
+    #[derive(Serialize)]
+    struct Record<'a, T> {
+        #[serde(rename = "type")]
+        kind: &'a str,
+        data: &'a T,
     }
+    Ok(serde_json::to_string(&Record { kind, data })?)
+}
+
+/// The data of `dfc register --json` (type `registration`): the registration's fields, the two
+/// files, and `gt` with `--gt`.
+#[derive(Debug, Serialize)]
+pub struct RegisterData {
+    /// The registration.
+    #[serde(flatten)]
+    pub registration: RegistrationReport,
+    /// The source file, as given.
+    pub source: String,
+    /// The target file, as given.
+    pub target: String,
+    /// Against the `--gt` transform.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gt: Option<GroundTruthReport>,
+}
+
+/// The data of a `dfc eval --json` pair line (type `pair`): the pair's name and dataset, the
+/// registration's fields, `success` (within the manifest's thresholds) and `gt`.
+#[derive(Debug, Serialize)]
+pub struct PairData {
+    /// The pair's name in the manifest.
+    pub name: String,
+    /// Its dataset label.
+    pub dataset: String,
+    /// The registration.
+    #[serde(flatten)]
+    pub registration: RegistrationReport,
+    /// Whether the errors are within the pair's thresholds.
+    pub success: bool,
+    /// Against the manifest's transform.
+    pub gt: GroundTruthReport,
+}
+
+/// The data of a `dfc eval --json` summary line (type `summary`), per dataset and method.
+#[derive(Debug, Serialize)]
+pub struct SummaryData {
+    /// [`dfc_core::report::SCHEMA_VERSION`].
+    pub schema_version: u32,
+    /// The dataset label, or `all`.
+    pub dataset: String,
+    /// The method.
+    pub method: String,
+    /// Pairs registered.
+    pub pairs: usize,
+    /// Pairs within their thresholds.
+    pub successes: usize,
+    /// `successes / pairs`.
+    pub recall: f64,
+    /// Mean rotation error over the successful pairs, degrees.
+    pub mean_re_deg: Option<f64>,
+    /// Mean translation error over the successful pairs, metres.
+    pub mean_te_m: Option<f64>,
+    /// Median of `timings_ms.total`.
+    pub median_time_ms: f64,
+    /// Pairs called verified.
+    pub verified: usize,
+    /// Of the verified, the fraction right (`null` with none).
+    pub verified_precision: Option<f64>,
+    /// Of the right, the fraction verified (`null` with none).
+    pub verified_recall: Option<f64>,
+}
+
+/// The data of `dfc solve --json` (type `solve`): the registration's fields, the
+/// correspondence file, and `gt` with `--gt`.
+#[derive(Debug, Serialize)]
+pub struct SolveData {
+    /// The registration (no clouds: `fitness`, `rmse_m`, `overlap_inlier_ratio` and
+    /// `voxel_size_m` are `null`).
+    #[serde(flatten)]
+    pub registration: RegistrationReport,
+    /// The correspondence file, as given.
+    pub correspondences: String,
+    /// Against the `--gt` transform.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gt: Option<GroundTruthReport>,
+}
+
+/// The data of `dfc multiway --json` (type `multiway`): the multiway result's fields, and `gt`
+/// with `--gt`.
+#[derive(Debug, Serialize)]
+pub struct MultiwayData {
+    /// The multiway registration.
+    #[serde(flatten)]
+    pub multiway: MultiwayReport,
+    /// Against the `--gt` sequence.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gt: Option<TrajectoryData>,
+}
+
+/// A trajectory against the ground-truth one (`gt` of `dfc multiway --json`).
+#[derive(Debug, Serialize)]
+pub struct TrajectoryData {
+    /// Absolute trajectory error, metres.
+    pub ate_m: f64,
+    /// The same, centimetres.
+    pub ate_cm: f64,
+    /// RMS rotation error, degrees.
+    pub rotation_rmse_deg: f64,
+    /// Largest rotation error, degrees.
+    pub rotation_max_deg: f64,
 }
 
 /// A 4x4 matrix as four aligned lines.

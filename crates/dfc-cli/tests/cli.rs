@@ -20,6 +20,14 @@ fn stdout(o: &Output) -> String {
     String::from_utf8_lossy(&o.stdout).to_string()
 }
 
+/// The one JSON Lines record of `o`'s output: checks its `type` and returns its `data`.
+fn record(o: &Output, kind: &str) -> serde_json::Value {
+    let mut v: serde_json::Value = serde_json::from_str(stdout(o).trim()).unwrap();
+    assert_eq!(v["type"], kind, "{v}");
+    assert_eq!(v["data"]["schema_version"], dfc_core::report::SCHEMA_VERSION, "{v}");
+    v["data"].take()
+}
+
 #[test]
 fn register_demo_pair_plain_and_json() {
     let (s, t, gt) = (data("demo/cloud_bin_1.ply"), data("demo/cloud_bin_0.ply"), data("demo/gt.txt"));
@@ -29,8 +37,7 @@ fn register_demo_pair_plain_and_json() {
 
     let o = dfc(&["register", &s, &t, "--preset", "indoor", "--gt", &gt, "--json"]);
     assert_eq!(o.status.code(), Some(0));
-    let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
-    assert_eq!(v["type"], "registration");
+    let v = record(&o, "registration");
     assert_eq!(v["verified"], true);
     let m = v["target_from_source"].as_array().unwrap();
     assert_eq!(m.len(), 4);
@@ -44,7 +51,7 @@ fn register_demo_pair_plain_and_json() {
     // Method dfc: the shipped indoor model (embedded) and the fetched runtime.
     let o = dfc(&["register", &s, &t, "--preset", "indoor", "--gt", &gt, "--json", "--method", "dfc"]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
-    let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+    let v = record(&o, "registration");
     assert_eq!(v["method"], "dfc", "{v}");
     assert!(v["timings_ms"]["network"].as_f64().unwrap() > 0.0, "{v}");
     assert!(v["gt"]["re_deg"].as_f64().unwrap() < 5.0 && v["gt"]["te_m"].as_f64().unwrap() < 0.1, "{v}");
@@ -105,6 +112,42 @@ fn eval_demo_manifest_json_lines() {
             .iter()
             .any(|l| l["type"] == "summary" && l["data"]["dataset"] == "all" && l["data"]["recall"] == 1.0)
     );
+}
+
+/// `dfc register --json` and a `dfc eval --json` pair line on the same pair and settings: the
+/// same registration fields (the schema of `dfc_core::report`), with the same values where the
+/// pipeline is deterministic; each adds only its own context around them.
+#[test]
+fn register_and_eval_write_the_same_registration_fields() {
+    let (s, t) = (data("demo/cloud_bin_1.ply"), data("demo/cloud_bin_0.ply"));
+    let o = dfc(&["--json", "register", &s, &t, "--preset", "indoor", "--method", "geometric"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let reg = record(&o, "registration");
+    let o = dfc(&["--json", "eval", &data("demo/pairs.tsv"), "--methods", "geometric"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let lines: Vec<serde_json::Value> =
+        stdout(&o).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let pair = &lines.iter().find(|l| l["type"] == "pair").unwrap()["data"];
+    assert!(lines.iter().all(|l| l["data"]["schema_version"] == dfc_core::report::SCHEMA_VERSION));
+
+    // The schema's own keys, from the type itself.
+    let r: dfc_core::report::RegistrationReport = serde_json::from_value(reg.clone()).unwrap();
+    let schema = serde_json::to_value(&r).unwrap();
+    let keys = |v: &serde_json::Value, extra: &[&str]| -> Vec<String> {
+        let mut k: Vec<String> =
+            v.as_object().unwrap().keys().filter(|k| !extra.contains(&k.as_str())).cloned().collect();
+        k.sort();
+        k
+    };
+    assert_eq!(keys(&reg, &["source", "target"]), keys(&schema, &[]));
+    assert_eq!(keys(pair, &["name", "dataset", "success", "gt"]), keys(&schema, &[]));
+    assert_eq!(keys(&reg["timings_ms"], &[]), keys(&pair["timings_ms"], &[]));
+    for (k, v) in schema.as_object().unwrap() {
+        if k != "timings_ms" {
+            assert_eq!(&pair[k], v, "{k}");
+        }
+    }
+    assert_eq!(pair["gt"]["num_inliers"].as_u64().unwrap() > 0, true, "{pair}");
 }
 
 fn write(dir: &Path, name: &str, bytes: &[u8]) -> String {
@@ -204,7 +247,7 @@ fn unreliable_result_exits_1() {
     let p = write(dir.path(), "plane.xyz", text.as_bytes());
     let o = dfc(&["register", &p, &p, "--preset", "indoor", "--json"]);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
-    let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+    let v = record(&o, "registration");
     assert_eq!(v["verified"], false);
     assert!(v["reason"].as_str().unwrap().contains("plane"));
 }
@@ -262,9 +305,14 @@ fn save_correspondences_then_solve_them() {
             "--json",
         ]);
         assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
-        let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+        let v = record(&o, "solve");
         assert!(v["gt"]["re_deg"].as_f64().unwrap() < 5.0, "{v}");
         assert!(v["num_inliers"].as_u64().unwrap() > 100);
+        assert!(v["gt"]["num_inliers"].as_u64().unwrap() > 100, "{v}");
+        // No clouds: what needs them is null, and the report still parses as the schema.
+        assert!(v["fitness"].is_null() && v["voxel_size_m"].is_null(), "{v}");
+        let r: dfc_core::report::RegistrationReport = serde_json::from_value(v).unwrap();
+        assert_eq!(r.method.name(), method);
     }
     let bad = write(dir.path(), "bad.txt", b"1 2 3\n");
     let o = dfc(&["solve", &bad, "--inlier-threshold-m", "0.1"]);
@@ -332,8 +380,7 @@ fn multiway_writes_poses_and_reports_ate() {
         "--json",
     ]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
-    let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
-    assert_eq!(v["type"], "multiway");
+    let v = record(&o, "multiway");
     assert_eq!(v["fragments"].as_array().unwrap().len(), 4);
     assert_eq!(v["pairs"], 6);
     assert!(v["gt"]["ate_cm"].as_f64().unwrap() < 2.5, "{}", v["gt"]);
@@ -393,7 +440,7 @@ fn multiway_unconnected_fragment_exits_1() {
     let (a, b) = (data("demo/cloud_bin_0.ply"), data("demo/cloud_bin_1.ply"));
     let o = dfc(&["multiway", &a, &b, &sphere, "--preset", "indoor", "--json"]);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
-    let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+    let v = record(&o, "multiway");
     assert_eq!(v["fragments"][1]["registered"], true);
     assert_eq!(v["fragments"][2]["registered"], false);
     assert_eq!(v["unregistered"][0], "sphere");

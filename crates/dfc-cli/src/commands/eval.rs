@@ -6,13 +6,13 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use dfc_core::io::manifest::{PairSpec, read_manifest};
-use dfc_core::metrics::{PoseError, pose_error, summarize, supported_correspondences};
+use dfc_core::metrics::{PoseError, pose_error, summarize};
+use dfc_core::report::{GroundTruthReport, RegistrationReport, SCHEMA_VERSION};
 use dfc_core::{PointCloud, Registrar};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use serde_json::json;
 
 use crate::cli::{Cli, EvalArgs};
-use crate::output::{matrix_json, timings_json};
+use crate::output::{PairData, SummaryData, record};
 
 struct Outcome {
     dataset: String,
@@ -113,24 +113,19 @@ pub fn run(cli: &Cli, args: &EvalArgs) -> Result<u8> {
                 .register(&source, &target)
                 .with_context(|| format!("pair {}", p.name))?;
             let e = pose_error(&r.target_from_source, &p.target_from_source);
+            // With how many of the correspondences the ground truth supports: the front end's quality.
+            let gt = GroundTruthReport::new(&r, &p.target_from_source);
             let success = e.success(p.re_max_deg, p.te_max_m);
-            // How many of the correspondences the ground truth supports: the front end's quality.
-            let gt_inliers =
-                supported_correspondences(&r.correspondences, &p.target_from_source, r.inlier_threshold_m);
             let time_ms = r.timings.total_ms;
             if cli.json {
-                let line = json!({"type": "pair", "data": {
-                    "name": p.name, "dataset": p.dataset, "method": name, "success": success,
-                    "target_from_source": matrix_json(&r.target_from_source),
-                    "verified": r.verified, "re_deg": e.rotation_deg, "te_m": e.translation_m,
-                    "time_ms": time_ms, "num_correspondences": r.num_correspondences,
-                    "num_inliers": r.num_inliers, "runner_up_inliers": r.runner_up_inliers,
-                    "gt_inliers": gt_inliers,
-                    "overlap_inlier_ratio": r.overlap_inlier_ratio,
-                    "inlier_ratio": r.inlier_ratio, "fitness": r.fitness, "reason": r.reason,
-                    "voxel_size_m": r.voxel_size_m, "inlier_threshold_m": r.inlier_threshold_m,
-                    "timings_ms": timings_json(&r, load_ms),
-                }});
+                let data = PairData {
+                    name: p.name.clone(),
+                    dataset: p.dataset.clone(),
+                    registration: RegistrationReport::new(&r, Some(load_ms)),
+                    success,
+                    gt,
+                };
+                let line = record("pair", &data)?;
                 bar.suspend(|| println!("{line}"));
             } else {
                 let result = match (success, r.verified) {
@@ -193,14 +188,21 @@ pub fn run(cli: &Cli, args: &EvalArgs) -> Result<u8> {
         let med = median(os.iter().map(|o| o.time_ms).collect());
         let (verified, precision, recall) = verified_precision_recall(os);
         if cli.json {
-            println!(
-                "{}",
-                json!({"type": "summary", "data": {
-                    "dataset": dataset, "method": method, "pairs": s.pairs, "successes": s.successes,
-                    "recall": s.recall, "mean_re_deg": s.mean_re_deg, "mean_te_m": s.mean_te_m, "median_time_ms": med,
-                    "verified": verified, "verified_precision": precision, "verified_recall": recall,
-                }})
-            );
+            let data = SummaryData {
+                schema_version: SCHEMA_VERSION,
+                dataset: dataset.clone(),
+                method: method.clone(),
+                pairs: s.pairs,
+                successes: s.successes,
+                recall: s.recall,
+                mean_re_deg: s.mean_re_deg,
+                mean_te_m: s.mean_te_m,
+                median_time_ms: med,
+                verified,
+                verified_precision: Some(precision).filter(|v| v.is_finite()),
+                verified_recall: Some(recall).filter(|v| v.is_finite()),
+            };
+            println!("{}", record("summary", &data)?);
         } else {
             let opt = |v: Option<f64>, d: usize| v.map_or_else(|| "-".to_string(), |x| format!("{x:.d$}"));
             println!(

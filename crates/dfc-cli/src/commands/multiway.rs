@@ -7,13 +7,13 @@ use anyhow::{Context, Result, bail};
 use dfc_core::io::sequence::{FragmentSpec, format_sequence_tsv, read_sequence_tsv};
 use dfc_core::metrics::trajectory_error;
 use dfc_core::multiway::{EdgeStatus, register_multiway};
+use dfc_core::report::MultiwayReport;
 use dfc_core::{PointCloud, Registrar};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rayon::prelude::*;
-use serde_json::json;
 
 use crate::cli::{Cli, MultiwayArgs};
-use crate::output::matrix_json;
+use crate::output::{MultiwayData, TrajectoryData, record};
 
 fn stem(path: &Path) -> String {
     path.file_stem().map_or_else(|| path.display().to_string(), |s| s.to_string_lossy().into_owned())
@@ -110,53 +110,17 @@ pub fn run(cli: &Cli, args: &MultiwayArgs) -> Result<u8> {
     let unregistered: Vec<&str> =
         names.iter().zip(&m.registered).filter(|(_, ok)| !**ok).map(|(n, _)| n.as_str()).collect();
     if cli.json {
-        let round = |v: f64| (v * 1000.0).round() / 1000.0;
-        let frags: Vec<_> = fragments
-            .iter()
-            .zip(m.registered.iter().zip(&m.guessed))
-            .map(|(f, (ok, guess))| {
-                json!({"name": f.name, "cloud": f.cloud.display().to_string(), "registered": ok,
-                       "guessed": guess, "world_from_fragment": matrix_json(&f.world_from_fragment)})
-            })
-            .collect();
-        let edges: Vec<_> = m
-            .edges
-            .iter()
-            .map(|e| {
-                json!({"target": names[e.target], "source": names[e.source], "verified": e.verified,
-                       "reason": e.reason, "num_inliers": e.num_inliers, "fitness": e.fitness,
-                       "status": e.status, "weight": e.weight,
-                       "target_from_source": matrix_json(&e.target_from_source)})
-            })
-            .collect();
-        let mut out = json!({
-            "type": "multiway",
-            "fragments": frags,
-            "edges": edges,
-            "pairs": m.edges.len(),
-            "verified": m.edges.iter().filter(|e| e.verified).count(),
-            "inconsistent": count(EdgeStatus::Inconsistent),
-            "pruned": count(EdgeStatus::Pruned),
-            "kept": count(EdgeStatus::Kept),
-            "unregistered": unregistered,
-            "voxel_size_m": m.voxel_size_m,
-            "inlier_threshold_m": m.inlier_threshold_m,
-            "graph_iterations": m.graph_iterations,
-            "timings_ms": {
-                "load": round(load_ms),
-                "describe": round(m.timings.describe_ms),
-                "pairwise": round(m.timings.pairwise_ms),
-                "graph": round(m.timings.graph_ms),
-                "optimize": round(m.timings.optimize_ms),
-                "refine": round(m.timings.refine_ms),
-                "total": round(m.timings.total_ms),
-            },
-        });
-        if let Some(e) = error {
-            out["gt"] = json!({"ate_m": e.ate_m, "ate_cm": 100.0 * e.ate_m,
-                               "rotation_rmse_deg": e.rotation_rmse_deg, "rotation_max_deg": e.rotation_max_deg});
-        }
-        println!("{out}");
+        let clouds: Vec<String> = fragments.iter().map(|f| f.cloud.display().to_string()).collect();
+        let data = MultiwayData {
+            multiway: MultiwayReport::new(&m, &names, Some(&clouds), Some(load_ms)),
+            gt: error.map(|e| TrajectoryData {
+                ate_m: e.ate_m,
+                ate_cm: 100.0 * e.ate_m,
+                rotation_rmse_deg: e.rotation_rmse_deg,
+                rotation_max_deg: e.rotation_max_deg,
+            }),
+        };
+        println!("{}", record("multiway", &data)?);
     } else {
         println!("world_from_fragment per fragment (translation, metres):");
         for (f, (ok, guess)) in fragments.iter().zip(m.registered.iter().zip(&m.guessed)) {

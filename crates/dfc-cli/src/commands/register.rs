@@ -5,12 +5,11 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use dfc_core::geometry::Transform;
-use dfc_core::metrics::pose_error;
+use dfc_core::report::{GroundTruthReport, RegistrationReport};
 use dfc_core::{PointCloud, Registrar};
-use serde_json::json;
 
 use crate::cli::{Cli, RegisterArgs};
-use crate::output::{matrix_text, registration_json};
+use crate::output::{RegisterData, matrix_text, record};
 
 /// Reads a ground-truth file: 16 numbers (a 4x4 matrix, row-major), any whitespace.
 pub fn read_gt(path: &Path) -> Result<Transform> {
@@ -66,18 +65,15 @@ pub fn run(cli: &Cli, args: &RegisterArgs) -> Result<u8> {
         std::fs::write(out, dfc_core::io::npy::encode_npy_f32(&flat, 6))
             .with_context(|| format!("cannot write the correspondences to {}", out.display()))?;
     }
-    let err = gt.map(|g| pose_error(&r.target_from_source, &g));
+    let gt = gt.map(|g| GroundTruthReport::new(&r, &g));
     if cli.json {
-        let mut m = registration_json(&r, load_ms);
-        m.insert("source".into(), json!(args.source.display().to_string()));
-        m.insert("target".into(), json!(args.target.display().to_string()));
-        if let Some(e) = err {
-            m.insert("gt".into(), json!({"re_deg": e.rotation_deg, "te_m": e.translation_m}));
-        }
-        let mut obj = serde_json::Map::new();
-        obj.insert("type".into(), json!("registration"));
-        obj.extend(m);
-        println!("{}", serde_json::Value::Object(obj));
+        let data = RegisterData {
+            registration: RegistrationReport::new(&r, Some(load_ms)),
+            source: args.source.display().to_string(),
+            target: args.target.display().to_string(),
+            gt,
+        };
+        println!("{}", record("registration", &data)?);
     } else {
         println!("target_from_source (p_target = T * p_source, metres):");
         println!("{}", matrix_text(&r.target_from_source));
@@ -116,8 +112,8 @@ pub fn run(cli: &Cli, args: &RegisterArgs) -> Result<u8> {
             r.num_source_points,
             r.num_target_points
         );
-        if let Some(e) = err {
-            println!("against ground truth: RE {:.3} deg, TE {:.4} m", e.rotation_deg, e.translation_m);
+        if let Some(e) = gt {
+            println!("against ground truth: RE {:.3} deg, TE {:.4} m", e.re_deg, e.te_m);
         }
     }
     Ok(u8::from(!r.verified))

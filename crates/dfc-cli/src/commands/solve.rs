@@ -2,13 +2,12 @@
 
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use dfc_core::Registrar;
-use dfc_core::metrics::pose_error;
-use serde_json::json;
+use dfc_core::report::{GroundTruthReport, RegistrationReport};
 
 use crate::cli::{Cli, PipelineArgs, SolveArgs};
-use crate::output::{matrix_json, matrix_text};
+use crate::output::{SolveData, matrix_text, record};
 
 /// Runs the command.
 pub fn run(cli: &Cli, args: &SolveArgs) -> Result<u8> {
@@ -35,48 +34,38 @@ pub fn run(cli: &Cli, args: &SolveArgs) -> Result<u8> {
         .solve_correspondences(&corr, args.inlier_threshold_m)
         .with_context(|| format!("cannot solve {}", args.correspondences.display()))?;
     let solver_ms = t.elapsed().as_secs_f64() * 1e3;
-    let (transform, num_inliers) =
-        outcome.result.as_ref().map(|r| (r.target_from_source, r.num_inliers)).with_context(|| {
-            format!(
-                "too few correspondences in {}: {}",
-                args.correspondences.display(),
-                outcome.reason.as_deref().unwrap_or("")
-            )
-        })?;
-    let err = gt.map(|g| pose_error(&transform, &g));
-    let n = corr.len();
+    if outcome.result.is_none() {
+        bail!(
+            "too few correspondences in {}: {}",
+            args.correspondences.display(),
+            outcome.reason.as_deref().unwrap_or("")
+        );
+    }
+    let r = registrar.registration_of(outcome, corr, args.inlier_threshold_m, solver_ms);
+    let gt = gt.map(|g| GroundTruthReport::new(&r, &g));
+    let (num_inliers, n) = (r.num_inliers, r.num_correspondences);
     if cli.json {
-        let mut v = json!({
-            "type": "solve",
-            "target_from_source": matrix_json(&transform),
-            "verified": outcome.verified,
-            "reason": outcome.reason,
-            "method": registrar.config().solver.method.name(),
-            "num_correspondences": n,
-            "num_inliers": num_inliers,
-            "inlier_ratio": num_inliers as f64 / n as f64,
-            "inlier_threshold_m": args.inlier_threshold_m,
-            "timings_ms": {"load": load_ms, "solver": solver_ms},
-        });
-        if let Some(e) = err {
-            v["gt"] = json!({"re_deg": e.rotation_deg, "te_m": e.translation_m});
-        }
-        println!("{v}");
+        let data = SolveData {
+            registration: RegistrationReport::new(&r, Some(load_ms)),
+            correspondences: args.correspondences.display().to_string(),
+            gt,
+        };
+        println!("{}", record("solve", &data)?);
     } else {
         println!("target_from_source (p_target = T * p_source, metres):");
-        println!("{}", matrix_text(&transform));
-        let status = if outcome.verified {
+        println!("{}", matrix_text(&r.target_from_source));
+        let status = if r.verified {
             "verified".to_string()
         } else {
-            format!("NOT verified: {}", outcome.reason.as_deref().unwrap_or(""))
+            format!("NOT verified: {}", r.reason.as_deref().unwrap_or(""))
         };
         println!(
             "{status}; {num_inliers} / {n} inliers within {} m; solver {solver_ms:.2} ms",
             args.inlier_threshold_m
         );
-        if let Some(e) = err {
-            println!("against ground truth: RE {:.3} deg, TE {:.4} m", e.rotation_deg, e.translation_m);
+        if let Some(e) = gt {
+            println!("against ground truth: RE {:.3} deg, TE {:.4} m", e.re_deg, e.te_m);
         }
     }
-    Ok(u8::from(!outcome.verified)) // 0: verified, 1: no reliable transform
+    Ok(u8::from(!r.verified)) // 0: verified, 1: no reliable transform
 }
