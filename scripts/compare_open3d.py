@@ -241,22 +241,23 @@ def parse_dfc_output(text: str, pairs: list[Pair]) -> tuple[list[Result], list[s
             warnings.append(f"line {lineno}: pair line without data.name/data.method")
             continue
 
-        def num(key):
-            val = d.get(key)
+        def num(obj, key):
+            val = obj.get(key) if isinstance(obj, dict) else None
             return float(val) if isinstance(val, (int, float)) and not isinstance(val, bool) else None
 
-        time_ms = num("time_ms")
+        gt = d.get("gt")
+        time_ms = num(d.get("timings_ms"), "total")
         name = str(d["name"])
         results.append(Result(
             name=name,
             dataset=datasets.get(name, str(d.get("dataset", "?"))),
             method="dfc-" + str(d["method"]),
             success=bool(d.get("success", False)),
-            re_deg=num("re_deg"),
-            te_m=num("te_m"),
+            re_deg=num(gt, "re_deg"),
+            te_m=num(gt, "te_m"),
             time_s=time_ms / 1000.0 if time_ms is not None else None,
             extra={k: v for k, v in d.items()
-                   if k not in ("name", "dataset", "method", "success", "re_deg", "te_m", "time_ms")},
+                   if k not in ("name", "dataset", "method", "success", "gt")},
         ))
     return results, warnings
 
@@ -354,7 +355,7 @@ def report(results: list[Result], pairs: list[Pair], methods: list[str], seeds: 
             out.extend(ratios)
         out.append("")
     out.append("time: Open3D = RANSAC alone (features in, pose out, matching included); dfc = its "
-               "reported time_ms. total: Open3D's load + voxel + normals + FPFH + RANSAC. "
+               "reported timings_ms.total. total: Open3D's load + voxel + normals + FPFH + RANSAC. "
                "Mean RE/TE over successful pairs only.")
     if len(seeds) > 1:
         out.append(f"Open3D seeds {','.join(map(str, seeds))}: successes listed per seed; recall, "

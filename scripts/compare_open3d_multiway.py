@@ -260,14 +260,8 @@ def run_dfc_once(binary: str, seq: Sequence, seed: int, threads: int, extra: lis
             cand = json.loads(line)
         except json.JSONDecodeError:
             continue
-        if isinstance(cand, dict) and cand.get("type") == "multiway":
-            obj = cand
-    if obj is None:
-        try:  # pretty-printed over several lines
-            cand = json.loads(proc.stdout)
-            obj = cand if isinstance(cand, dict) else None
-        except json.JSONDecodeError:
-            pass
+        if isinstance(cand, dict) and cand.get("type") == "multiway" and isinstance(cand.get("data"), dict):
+            obj = cand["data"]
     if obj is None:
         warnings.append(f"{seq.label} seed {seed}: no multiway JSON object in dfc's output")
         return Run(seq.label, DFC, seed, None, None, None, wall, extra={"exit_code": proc.returncode}), warnings

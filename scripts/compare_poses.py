@@ -58,7 +58,7 @@ def registered(binary: str, manifest: str, methods: str) -> dict[tuple[str, str]
                 out = subprocess.run(cmd, capture_output=True, text=True, check=False)
                 if out.returncode not in (0, 1):
                     sys.exit(f"{' '.join(cmd)} failed ({out.returncode}): {out.stderr.strip()}")
-                poses[(row["name"], method)] = json.loads(out.stdout)["target_from_source"]
+                poses[(row["name"], method)] = json.loads(out.stdout)["data"]["target_from_source"]
     return poses
 
 

@@ -90,7 +90,7 @@ def main() -> int:
                 out = subprocess.run([args.dfc, "solve", npy, "--inlier-threshold-m", str(2 * v),
                                       "--method", m, "--gt", gt, "--json", "--seed", str(args.seed)],
                                      capture_output=True, text=True, check=False)
-                d = json.loads(out.stdout)
+                d = json.loads(out.stdout)["data"]
                 ok = d["gt"]["re_deg"] < pair.re_max_deg and d["gt"]["te_m"] < pair.te_max_m
                 rows.append({"pair": pair.name, "dataset": pair.dataset, "method": f"dfc-{m}",
                              "success": ok, "time_s": d["timings_ms"]["solver"] / 1e3, "n": len(corres)})
