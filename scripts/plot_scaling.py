@@ -11,7 +11,7 @@
    dfc: process start and file loading excluded on both sides).
 2. **Against the number of points** (the whole pipeline, loading excluded): the same pair at each
    voxel size of ``--voxels`` (metres; tau = 2 voxels). Open3D: voxel + normals + FPFH + RANSAC
-   100k; dfc: ``dfc register --json`` ``timings_ms.total`` minus ``timings_ms.load``. The x axis
+   100k; dfc: ``dfc register --json`` ``timings_ms.total`` (which leaves out ``timings_ms.load``). The x axis
    is the number of downsampled source points.
 
 Each time is the median of ``--repeats`` runs. Both tools run on ``--threads`` threads.
@@ -157,7 +157,7 @@ def main() -> int:
             o3d_ts.append(t1 + t2 + ransac_on_features(o3d, s, t, f1, f2, v))
             d = run_json([a.dfc, "register", pair.source, pair.target, "--voxel-size-m", str(v),
                           "--inlier-threshold-m", str(2 * v), "--json", *threads])
-            dfc_ts.append(d["timings_ms"]["total"] - d["timings_ms"].get("load", 0.0))
+            dfc_ts.append(d["timings_ms"]["total"])
         row = {"voxel_m": v, "points": points, "open3d_ms": 1e3 * med(o3d_ts), "dfc_ms": med(dfc_ts)}
         result["points"].append(row)
         print(f"voxel {v} m: {points} points, Open3D {row['open3d_ms']:.0f} ms, dfc {row['dfc_ms']:.0f} ms",
