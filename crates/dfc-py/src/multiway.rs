@@ -3,14 +3,16 @@
 
 use dfc_core::geometry::Transform;
 use dfc_core::multiway::{EdgeReport, EdgeStatus, Multiway, MultiwayTimings, register_multiway};
+use dfc_core::report::MultiwayReport;
 use dfc_core::{PointCloud, Registrar};
 use numpy::{PyArray1, PyArray3, PyArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyString, PyTuple, PyType};
 
+use crate::config::value_to_py;
 use crate::convert::{points_arg, transform_list, transform_out};
-use crate::error::{Context, to_py};
+use crate::error::{Context, DfcError, to_py};
 
 /// The result of a multiway registration: `world_from_fragment` per fragment (the first
 /// fragment's frame is the world) and what became of every pair.
@@ -299,52 +301,17 @@ impl PyMultiway {
         timings_dict(py, &self.inner.timings)
     }
 
-    /// The result as plain Python values (JSON-ready), with the fields of `dfc multiway --json`:
-    /// fragments (name, registered, guessed, world_from_fragment as nested lists), edges (target and
-    /// source by name, as the CLI writes them), the counts pairs, verified, inconsistent, pruned
-    /// and kept, unregistered (names), voxel_size_m, inlier_threshold_m, graph_iterations,
-    /// timings_ms.
-    fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let m = &self.inner;
-        let d = PyDict::new(py);
-        let fragments = self
-            .names
-            .iter()
-            .zip(&m.world_from_fragment)
-            .zip(m.registered.iter().zip(&m.guessed))
-            .map(|((name, t), (ok, guess))| {
-                let f = PyDict::new(py);
-                f.set_item("name", name)?;
-                f.set_item("registered", ok)?;
-                f.set_item("guessed", guess)?;
-                f.set_item("world_from_fragment", transform_list(py, t)?)?;
-                Ok(f)
-            })
-            .collect::<PyResult<Vec<_>>>()?;
-        d.set_item("fragments", fragments)?;
-        let name = |k: usize| -> PyResult<Bound<'py, PyAny>> {
-            let n = self.names.get(k).map_or_else(|| format!("fragment {k}"), Clone::clone);
-            Ok(PyString::new(py, &n).into_any())
-        };
-        let edges = m
-            .edges
-            .iter()
-            .map(|e| edge_dict(py, e, name, |t| Ok(transform_list(py, t)?.into_any())))
-            .collect::<PyResult<Vec<_>>>()?;
-        d.set_item("edges", edges)?;
-        d.set_item("pairs", m.edges.len())?;
-        d.set_item("verified", m.edges.iter().filter(|e| e.verified).count())?;
-        d.set_item("inconsistent", self.count(EdgeStatus::Inconsistent))?;
-        d.set_item("pruned", self.count(EdgeStatus::Pruned))?;
-        d.set_item("kept", self.count(EdgeStatus::Kept))?;
-        let unregistered: Vec<&str> =
-            self.names.iter().zip(&m.registered).filter(|(_, ok)| !**ok).map(|(n, _)| n.as_str()).collect();
-        d.set_item("unregistered", unregistered)?;
-        d.set_item("voxel_size_m", m.voxel_size_m)?;
-        d.set_item("inlier_threshold_m", m.inlier_threshold_m)?;
-        d.set_item("graph_iterations", m.graph_iterations)?;
-        d.set_item("timings_ms", timings_dict(py, &m.timings)?)?;
-        Ok(d)
+    /// The result in the output schema of `dfc multiway --json` (dfc-core's `MultiwayReport`) as
+    /// plain, JSON-ready Python values: schema_version, fragments (name, registered, guessed,
+    /// world_from_fragment as 4 rows of 4), edges (target and source by name,
+    /// target_from_source, verified, reason, num_inliers, fitness, status, weight), the counts
+    /// pairs, verified, inconsistent, pruned and kept, unregistered (names), voxel_size_m,
+    /// inlier_threshold_m, graph_iterations, timings_ms (describe, pairwise, graph, optimize,
+    /// refine, total).
+    fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let report = MultiwayReport::new(&self.inner, &self.names, None, None);
+        let v = serde_json::to_value(report).map_err(|e| DfcError::new_err(e.to_string()))?;
+        value_to_py(py, &v)
     }
 
     /// Rebuilds a Multiway from its pickled state.

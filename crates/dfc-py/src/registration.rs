@@ -1,20 +1,22 @@
 //! `dfc.Registration`: the result of a registration, a value whether or not it is verified.
 
-use dfc_core::config::Method;
-use dfc_core::geometry::Transform;
 use dfc_core::pipeline::Timings;
+use dfc_core::report::{RegistrationReport, SCHEMA_VERSION};
 use dfc_core::{Correspondences, Registration};
 use numpy::{PyArray1, PyArray2};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict, PyTuple, PyType};
 
-use crate::convert::{matrix_out, points_out, transform_list, transform_out};
+use crate::config::{py_to_value, value_to_py};
+use crate::convert::{matrix_out, points_out, transform_out};
+use crate::error::DfcError;
 
 /// The result of a registration: `target_from_source` and how far to trust it.
 ///
 /// `verified` is False when no reliable transform was found (the best one is still given, with
-/// the `reason`). Picklable; `to_dict()` gives the summary as plain Python values.
+/// the `reason`). Picklable; `to_dict()` gives the registration fields of the CLI's `--json` (the
+/// output schema of dfc-core's `report` module) as plain Python values.
 #[pyclass(module = "dfc", name = "Registration", frozen)]
 #[derive(Debug, Clone)]
 pub struct PyRegistration {
@@ -43,15 +45,6 @@ fn timings_dict<'py>(py: Python<'py>, t: &Timings) -> PyResult<Bound<'py, PyDict
     Ok(d)
 }
 
-fn get<'py, T: for<'a> FromPyObject<'a, 'py>>(d: &Bound<'py, PyDict>, key: &str) -> PyResult<T> {
-    d.get_item(key)?
-        .ok_or_else(|| PyValueError::new_err(format!("Registration state lacks `{key}`")))?
-        .extract::<T>()
-        .map_err(|e| {
-            PyValueError::new_err(format!("Registration state: bad `{key}`: {}", Into::<PyErr>::into(e)))
-        })
-}
-
 fn bytes_of(d: &Bound<'_, PyDict>, key: &str) -> PyResult<Vec<u8>> {
     let b =
         d.get_item(key)?.ok_or_else(|| PyValueError::new_err(format!("Registration state lacks `{key}`")))?;
@@ -73,51 +66,42 @@ fn points_of(v: &[f32]) -> Vec<[f32; 3]> {
     v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
 }
 
+/// The keys of the pickled state beyond `to_dict()`'s: the per-correspondence arrays, as bytes.
+const ARRAY_KEYS: [&str; 5] = [
+    "inlier_mask",
+    "correspondences_source",
+    "correspondences_target",
+    "correspondences_source_index",
+    "correspondences_target_index",
+];
+
 impl PyRegistration {
-    /// The summary fields, as plain Python values.
-    fn summary<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let r = &self.inner;
-        let d = PyDict::new(py);
-        d.set_item("target_from_source", transform_list(py, &r.target_from_source)?)?;
-        d.set_item("verified", r.verified)?;
-        d.set_item("reason", r.reason.as_deref())?;
-        d.set_item("method", r.method.name())?;
-        d.set_item("fitness", r.fitness)?;
-        d.set_item("rmse_m", r.rmse_m)?;
-        d.set_item("num_correspondences", r.num_correspondences)?;
-        d.set_item("num_inliers", r.num_inliers)?;
-        d.set_item("inlier_ratio", r.inlier_ratio)?;
-        d.set_item("voxel_size_m", r.voxel_size_m)?;
-        d.set_item("voxel_auto", r.voxel_auto)?;
-        d.set_item("inlier_threshold_m", r.inlier_threshold_m)?;
-        d.set_item("num_source_points", r.num_source_points)?;
-        d.set_item("num_target_points", r.num_target_points)?;
-        d.set_item("icp_iterations", r.icp_iterations)?;
-        d.set_item("num_hypotheses", r.num_hypotheses)?;
-        d.set_item("runner_up_inliers", r.runner_up_inliers)?;
-        d.set_item("overlap_inlier_ratio", r.overlap_inlier_ratio)?;
-        d.set_item("solver_target_from_source", transform_list(py, &r.solver_target_from_source)?)?;
-        d.set_item("timings", timings_dict(py, &r.timings)?)?;
-        Ok(d)
+    /// The report (dfc-core's output schema) as plain Python values.
+    fn report<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let v = serde_json::to_value(RegistrationReport::new(&self.inner, None))
+            .map_err(|e| DfcError::new_err(e.to_string()))?;
+        value_to_py(py, &v)?
+            .cast_into::<PyDict>()
+            .map_err(|_| DfcError::new_err("a registration report that is not an object"))
     }
 
     fn from_state_dict(d: &Bound<'_, PyDict>) -> PyResult<Registration> {
-        let method: String = get(d, "method")?;
-        let method: Method =
-            method.parse().map_err(|e| PyValueError::new_err(format!("Registration state: {e}")))?;
-        let t: Bound<'_, PyDict> = get(d, "timings")?;
-        let timings = Timings {
-            downsample_ms: get(&t, "downsample_ms")?,
-            normals_ms: get(&t, "normals_ms")?,
-            features_ms: get(&t, "features_ms")?,
-            matching_ms: get(&t, "matching_ms")?,
-            network_ms: get(&t, "network_ms")?,
-            // Absent from states pickled before it existed.
-            model_load_ms: if t.contains("model_load_ms")? { get(&t, "model_load_ms")? } else { 0.0 },
-            solver_ms: get(&t, "solver_ms")?,
-            refine_ms: get(&t, "refine_ms")?,
-            total_ms: get(&t, "total_ms")?,
-        };
+        let bad = |e: String| PyValueError::new_err(format!("Registration state: {e}"));
+        let fields = d.copy()?;
+        for key in ARRAY_KEYS {
+            if fields.contains(key)? {
+                fields.del_item(key)?;
+            }
+        }
+        let version = fields.get_item("schema_version")?.and_then(|v| v.extract::<u32>().ok());
+        if version != Some(SCHEMA_VERSION) {
+            return Err(bad(format!(
+                "schema_version {} is not {SCHEMA_VERSION} (pickled by another version of dfc)",
+                version.map_or_else(|| "missing".to_string(), |v| v.to_string())
+            )));
+        }
+        let report: RegistrationReport =
+            serde_json::from_value(py_to_value(&fields, "")?).map_err(|e| bad(e.to_string()))?;
         let mask = bytes_of(d, "inlier_mask")?;
         let correspondences = Correspondences {
             source: points_of(&f32s(&bytes_of(d, "correspondences_source")?)),
@@ -125,39 +109,7 @@ impl PyRegistration {
             source_index: u32s(&bytes_of(d, "correspondences_source_index")?),
             target_index: u32s(&bytes_of(d, "correspondences_target_index")?),
         };
-        Ok(Registration {
-            target_from_source: Transform::from_matrix(&get(d, "target_from_source")?),
-            verified: get(d, "verified")?,
-            reason: get(d, "reason")?,
-            fitness: get(d, "fitness")?,
-            rmse_m: get(d, "rmse_m")?,
-            overlap_inlier_ratio: if d.contains("overlap_inlier_ratio")? {
-                get(d, "overlap_inlier_ratio")?
-            } else {
-                f64::NAN
-            },
-            num_correspondences: get(d, "num_correspondences")?,
-            num_inliers: get(d, "num_inliers")?,
-            inlier_ratio: get(d, "inlier_ratio")?,
-            voxel_size_m: get(d, "voxel_size_m")?,
-            voxel_auto: get(d, "voxel_auto")?,
-            inlier_threshold_m: get(d, "inlier_threshold_m")?,
-            method,
-            num_source_points: get(d, "num_source_points")?,
-            num_target_points: get(d, "num_target_points")?,
-            solver_target_from_source: Transform::from_matrix(&get(d, "solver_target_from_source")?),
-            icp_iterations: get(d, "icp_iterations")?,
-            num_hypotheses: get(d, "num_hypotheses")?,
-            // Absent from states pickled before it existed.
-            runner_up_inliers: if d.contains("runner_up_inliers")? {
-                get(d, "runner_up_inliers")?
-            } else {
-                0
-            },
-            inlier_mask: mask.iter().map(|&b| b != 0).collect(),
-            correspondences,
-            timings,
-        })
+        Ok(report.into_registration(mask.iter().map(|&b| b != 0).collect(), correspondences))
     }
 }
 
@@ -318,10 +270,15 @@ impl PyRegistration {
         timings_dict(py, &self.inner.timings)
     }
 
-    /// The summary as plain Python values (JSON-ready; matrices as nested lists; the
-    /// per-correspondence arrays are left out).
+    /// The result in the output schema of `dfc register --json` (dfc-core's `RegistrationReport`)
+    /// as plain, JSON-ready Python values: schema_version, target_from_source (4 rows of 4),
+    /// verified, reason, method, the counts and ratios, fitness, rmse_m, overlap_inlier_ratio and
+    /// voxel_size_m (None without clouds), voxel_auto, inlier_threshold_m, the point counts,
+    /// solver_target_from_source, icp_iterations and timings_ms (downsample, normals, features,
+    /// matching, network, model_load, solver, refine, total). The per-correspondence arrays are
+    /// left out.
     fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        self.summary(py)
+        self.report(py)
     }
 
     /// Rebuilds a Registration from its pickled state.
@@ -330,8 +287,9 @@ impl PyRegistration {
         Ok(Self { inner: Self::from_state_dict(state)? })
     }
 
+    /// `to_dict()` and the per-correspondence arrays (as little-endian bytes), to `_from_state`.
     fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
-        let d = self.summary(py)?;
+        let d = self.report(py)?;
         let r = &self.inner;
         let c = &r.correspondences;
         let mask: Vec<u8> = r.inlier_mask.iter().map(|&b| u8::from(b)).collect();

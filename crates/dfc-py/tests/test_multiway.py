@@ -104,7 +104,8 @@ def test_result_fields(sequence, result):
 
 
 def test_to_dict_is_json_with_the_cli_fields(result):
-    d = json.loads(json.dumps(result.to_dict()))
+    d = json.loads(json.dumps(result.to_dict(), allow_nan=False))
+    assert d["schema_version"] == 1
     assert [f["name"] for f in d["fragments"]] == result.names
     np.testing.assert_array_equal(np.array([f["world_from_fragment"] for f in d["fragments"]]),
                                   result.world_from_fragment)
@@ -140,13 +141,15 @@ def test_equals_the_cli(result):
         capture_output=True, text=True, check=False,
     )
     assert out.returncode in (0, 1), out.stderr
-    cli = json.loads(out.stdout)
+    line = json.loads(out.stdout)
+    assert line["type"] == "multiway"
+    cli = line["data"]
     d = result.to_dict()
     # The pipeline is deterministic: the same settings give bit-identical poses.
     # The CLI's fragments also name their cloud files; the rest is the same, field for field.
     assert d["fragments"] == [{k: v for k, v in f.items() if k != "cloud"} for f in cli["fragments"]]
     assert d["edges"] == cli["edges"]
-    for key in ("pairs", "verified", "inconsistent", "pruned", "kept", "unregistered", "voxel_size_m",
+    for key in ("schema_version", "pairs", "verified", "inconsistent", "pruned", "kept", "unregistered", "voxel_size_m",
                 "inlier_threshold_m", "graph_iterations"):
         assert d[key] == cli[key], key
     assert set(d["timings_ms"]) == set(cli["timings_ms"]) - {"load"}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 from pathlib import Path
 
@@ -82,9 +83,20 @@ def test_repr_and_to_dict(indoor):
     text = repr(indoor)
     assert text.startswith("Registration(verified=True") and "method='sc2'" in text
     d = indoor.to_dict()
-    json.dumps(d)  # plain Python values only
+    json.dumps(d, allow_nan=False)  # plain Python values only, strict JSON
+    assert d["schema_version"] == 1
     assert d["target_from_source"] == indoor.target_from_source.tolist()
-    assert d["num_inliers"] == indoor.num_inliers and d["timings"] == indoor.timings
+    assert d["solver_target_from_source"] == indoor.solver_target_from_source.tolist()
+    assert d["num_inliers"] == indoor.num_inliers and d["method"] == indoor.method
+    assert d["timings_ms"] == {k[:-3]: v for k, v in indoor.timings.items()}
+
+
+def test_to_dict_without_clouds_has_nulls(indoor):
+    r = dfc.register_correspondences(*indoor.correspondences, preset="indoor")
+    d = r.to_dict()
+    json.dumps(d, allow_nan=False)
+    assert d["fitness"] is None and d["rmse_m"] is None and d["voxel_size_m"] is None
+    assert math.isnan(r.fitness) and d["num_correspondences"] == indoor.num_correspondences
 
 
 def test_outputs_are_fresh_arrays(indoor):
@@ -119,8 +131,8 @@ def test_registrar_equals_register_and_is_reusable(source, target, indoor):
     for _ in range(2):
         r = registrar.register(source, target)
         np.testing.assert_array_equal(r.target_from_source, indoor.target_from_source)
-        same = {k: v for k, v in r.to_dict().items() if k != "timings"}
-        assert same == {k: v for k, v in indoor.to_dict().items() if k != "timings"}
+        same = {k: v for k, v in r.to_dict().items() if k != "timings_ms"}
+        assert same == {k: v for k, v in indoor.to_dict().items() if k != "timings_ms"}
 
 
 def test_swapping_source_and_target_inverts(source, target, indoor):
@@ -148,7 +160,9 @@ def test_equals_the_cli(source, target, flags, kwargs):
         capture_output=True, text=True, check=False,
     )
     assert out.returncode in (0, 1), out.stderr
-    cli = json.loads(out.stdout)
+    line = json.loads(out.stdout)
+    assert line["type"] == "registration"
+    cli = line["data"]
     r = dfc.register(source, target, **kwargs)
     # The pipeline is deterministic: the same settings give bit-identical matrices.
     np.testing.assert_array_equal(np.array(cli["target_from_source"]), r.target_from_source)

@@ -145,7 +145,25 @@ class Registration:
     def correspondence_indices(self) -> npt.NDArray[np.int64]: ...
     @property
     def timings(self) -> dict[str, float]: ...
-    def to_dict(self) -> dict[str, Any]: ...
+    def to_dict(self) -> dict[str, Any]:
+        """The registration fields of ``dfc register --json`` (the schema ``RegistrationReport`` of
+        dfc-core), as plain JSON-ready values; ``None`` for what was not measured:
+
+        - ``schema_version``: 1.
+        - ``target_from_source``: 4 rows of 4 floats, ``p_target = T @ p_source``, metres.
+        - ``verified``, ``reason`` (``None`` when verified), ``method``.
+        - ``num_correspondences``, ``num_inliers``, ``inlier_ratio``, ``runner_up_inliers``,
+          ``num_hypotheses``.
+        - ``fitness``, ``rmse_m``, ``overlap_inlier_ratio``, ``voxel_size_m`` (``None`` from
+          ``register_correspondences``), ``voxel_auto``, ``inlier_threshold_m``.
+        - ``num_source_points``, ``num_target_points`` (after downsampling).
+        - ``solver_target_from_source`` (before ICP, 4 rows of 4), ``icp_iterations``.
+        - ``timings_ms``: milliseconds per stage, keys ``downsample``, ``normals``, ``features``,
+          ``matching``, ``network``, ``model_load``, ``solver``, ``refine``, ``total`` (the CLI
+          also writes ``load``).
+
+        The per-correspondence arrays are left out (the pickled state adds them as bytes).
+        """
     @classmethod
     def _from_state(cls, state: dict[str, Any]) -> "Registration": ...
     def __eq__(self, value: object, /) -> bool: ...
@@ -186,7 +204,22 @@ class Multiway:
     def graph_iterations(self) -> int: ...
     @property
     def timings_ms(self) -> dict[str, float]: ...
-    def to_dict(self) -> dict[str, Any]: ...
+    def to_dict(self) -> dict[str, Any]:
+        """The ``data`` of ``dfc multiway --json`` (the schema ``MultiwayReport`` of dfc-core), as
+        plain JSON-ready values:
+
+        - ``schema_version``: 1.
+        - ``fragments``: per fragment ``name``, ``registered``, ``guessed``,
+          ``world_from_fragment`` (4 rows of 4; the CLI also writes ``cloud``).
+        - ``edges``: per pair ``target`` and ``source`` (fragment names), ``target_from_source``
+          (4 rows of 4), ``verified``, ``reason``, ``num_inliers``, ``fitness``, ``status``,
+          ``weight`` (``None`` outside the pose graph).
+        - ``pairs``, ``verified``, ``inconsistent``, ``pruned``, ``kept`` (counts of edges),
+          ``unregistered`` (names).
+        - ``voxel_size_m``, ``inlier_threshold_m``, ``graph_iterations``.
+        - ``timings_ms``: ``describe``, ``pairwise``, ``graph``, ``optimize``, ``refine``,
+          ``total`` (the CLI also writes ``load``).
+        """
     @classmethod
     def _from_state(cls, state: dict[str, Any]) -> "Multiway": ...
     def __eq__(self, value: object, /) -> bool: ...
