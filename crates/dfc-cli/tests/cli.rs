@@ -147,7 +147,7 @@ fn register_and_eval_write_the_same_registration_fields() {
             assert_eq!(&pair[k], v, "{k}");
         }
     }
-    assert_eq!(pair["gt"]["num_inliers"].as_u64().unwrap() > 0, true, "{pair}");
+    assert!(pair["gt"]["num_inliers"].as_u64().unwrap() > 0, "{pair}");
 }
 
 fn write(dir: &Path, name: &str, bytes: &[u8]) -> String {
