@@ -99,6 +99,9 @@ pub struct Registration {
     /// The most correspondences another hypothesis explains among those the winner does not
     /// (see `solver::verify::runner_up_inliers`; 0 for RANSAC, which keeps no hypotheses).
     pub runner_up_inliers: usize,
+    /// Whether the second-order solver searched a second time, wider, because its first answer
+    /// was not clearly trusted (`solver.sc2.wide_search`; the answer is the wide search's).
+    pub wide_search: bool,
     /// Per correspondence: inlier under the solver's transform.
     pub inlier_mask: Vec<bool>,
     /// The correspondences themselves.
@@ -497,6 +500,7 @@ impl Registrar {
         timings.refine_ms = ms(t);
         let overlap_inlier_ratio = overlap_inlier_ratio(&corr, ti, &final_t, tau);
 
+        let wide_search = outcome.wide_search;
         let (num_inliers, inlier_mask, num_hypotheses, runner_up_inliers) =
             outcome.result.map_or((0, Vec::new(), 0, 0), |r| {
                 (r.num_inliers, r.inlier_mask, r.num_hypotheses, r.runner_up_inliers)
@@ -522,6 +526,7 @@ impl Registrar {
             icp_iterations,
             num_hypotheses,
             runner_up_inliers,
+            wide_search,
             inlier_mask,
             correspondences: corr,
             timings,
@@ -553,6 +558,7 @@ impl Registrar {
         solver_ms: f64,
     ) -> Registration {
         let n = corr.len();
+        let wide_search = outcome.wide_search;
         let (t, num_inliers, inlier_mask, num_hypotheses, runner_up_inliers) =
             outcome.result.map_or((Transform::IDENTITY, 0, vec![false; n], 0, 0), |r| {
                 (r.target_from_source, r.num_inliers, r.inlier_mask, r.num_hypotheses, r.runner_up_inliers)
@@ -577,6 +583,7 @@ impl Registrar {
             icp_iterations: 0,
             num_hypotheses,
             runner_up_inliers,
+            wide_search,
             inlier_mask,
             correspondences: corr,
             timings: Timings {

@@ -41,7 +41,8 @@ fn finite(v: f64) -> Option<f64> {
 /// - `num_correspondences`: putative correspondences the solver saw; `num_inliers`: those within
 ///   the inlier threshold under the solver's transform; `inlier_ratio`: their ratio;
 ///   `runner_up_inliers`: the most correspondences another hypothesis explains outside the
-///   winner's inliers (0 for RANSAC); `num_hypotheses`: hypotheses the solver scored.
+///   winner's inliers (0 for RANSAC); `num_hypotheses`: hypotheses the solver scored;
+///   `wide_search`: whether `sc2` searched a second time, wider (the answer is that search's).
 /// - `fitness`: fraction of the downsampled source points within the inlier threshold of the
 ///   target after alignment; `rmse_m`: their RMS distance; `overlap_inlier_ratio`: of the
 ///   correspondences whose source point lands within the threshold of the target cloud, the
@@ -76,6 +77,8 @@ pub struct RegistrationReport {
     pub runner_up_inliers: usize,
     /// Hypotheses the solver scored.
     pub num_hypotheses: usize,
+    /// Whether the second-order solver searched a second time, wider (its answer is reported).
+    pub wide_search: bool,
     /// Fraction of the downsampled source points within the inlier threshold of the target
     /// after alignment (`None` without clouds).
     pub fitness: Option<f64>,
@@ -182,6 +185,7 @@ impl RegistrationReport {
             inlier_ratio: r.inlier_ratio,
             runner_up_inliers: r.runner_up_inliers,
             num_hypotheses: r.num_hypotheses,
+            wide_search: r.wide_search,
             fitness: finite(r.fitness),
             rmse_m: finite(r.rmse_m),
             overlap_inlier_ratio: finite(r.overlap_inlier_ratio),
@@ -221,6 +225,7 @@ impl RegistrationReport {
             icp_iterations: self.icp_iterations,
             num_hypotheses: self.num_hypotheses,
             runner_up_inliers: self.runner_up_inliers,
+            wide_search: self.wide_search,
             inlier_mask,
             correspondences,
             timings: self.timings_ms.to_timings(),

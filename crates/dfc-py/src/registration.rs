@@ -236,6 +236,13 @@ impl PyRegistration {
         self.inner.runner_up_inliers
     }
 
+    /// Whether method `sc2` searched a second time, wider, because its first answer was not
+    /// clearly trusted (the answer is the wide search's).
+    #[getter]
+    fn wide_search(&self) -> bool {
+        self.inner.wide_search
+    }
+
     /// Per correspondence: whether it is an inlier under the solver's transform, bool (M,).
     #[getter]
     fn inlier_mask<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {

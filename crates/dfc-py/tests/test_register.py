@@ -72,6 +72,8 @@ def test_result_fields(indoor):
     moved = src[r.inlier_mask] @ s[:3, :3].T + s[:3, 3]
     assert np.linalg.norm(moved - tgt[r.inlier_mask], axis=1).max() < r.inlier_threshold_m
     assert r.reason is None and r.icp_iterations > 0 and r.num_hypotheses > 0
+    # A clear answer: sc2 did not need its second, wider search.
+    assert r.wide_search is False
     assert set(r.timings) == {
         "downsample_ms", "normals_ms", "features_ms", "matching_ms", "network_ms", "model_load_ms", "solver_ms",
         "refine_ms", "total_ms",

@@ -138,6 +138,8 @@ class Registration:
     @property
     def runner_up_inliers(self) -> int: ...
     @property
+    def wide_search(self) -> bool: ...
+    @property
     def inlier_mask(self) -> npt.NDArray[np.bool_]: ...
     @property
     def correspondences(self) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]: ...
@@ -153,7 +155,7 @@ class Registration:
         - ``target_from_source``: 4 rows of 4 floats, ``p_target = T @ p_source``, metres.
         - ``verified``, ``reason`` (``None`` when verified), ``method``.
         - ``num_correspondences``, ``num_inliers``, ``inlier_ratio``, ``runner_up_inliers``,
-          ``num_hypotheses``.
+          ``num_hypotheses``, ``wide_search`` (whether ``sc2`` searched a second time, wider).
         - ``fitness``, ``rmse_m``, ``overlap_inlier_ratio``, ``voxel_size_m`` (``None`` from
           ``register_correspondences``), ``voxel_auto``, ``inlier_threshold_m``.
         - ``num_source_points``, ``num_target_points`` (after downsampling).
