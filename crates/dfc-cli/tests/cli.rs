@@ -448,3 +448,47 @@ fn multiway_unconnected_fragment_exits_1() {
     assert_eq!(v["fragments"][2]["registered"], false);
     assert_eq!(v["unregistered"][0], "sphere");
 }
+
+/// Issue 14, item 7: manifests that cannot be run are refused before any pair runs, with exit 2
+/// and a message naming the manifest (and the line).
+#[test]
+fn eval_refuses_manifests_it_cannot_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let header = "name\tdataset\tsource\ttarget\tre_max_deg\tte_max_m\tvoxel_m\ttarget_from_source\n";
+    let id = "1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1";
+    let demo = data("demo/cloud_bin_0.ply");
+    let row =
+        |name: &str, voxel: &str, m: &str| format!("{name}\tx\t{demo}\t{demo}\t15\t0.3\t{voxel}\t{m}\n");
+    for (file, text, want) in [
+        ("empty.tsv", header.to_string(), "the manifest holds no pairs"),
+        ("zero.tsv", format!("{header}{}", row("a", "0", id)), "line 2: `voxel_m` must be a positive number"),
+        (
+            "twice.tsv",
+            format!("{header}{}{}", row("a", "0.05", id), row("a", "0.05", id)),
+            "pair `a` is already on line 2",
+        ),
+        (
+            "scale.tsv",
+            format!("{header}{}", row("a", "0.05", "2 0 0 0 0 2 0 0 0 0 2 0 0 0 0 1")),
+            "is not a rigid transform",
+        ),
+    ] {
+        let path = write(dir.path(), file, text.as_bytes());
+        let t = std::time::Instant::now();
+        let o = dfc(&["eval", &path]);
+        assert_eq!(o.status.code(), Some(2), "{file}: {}", stderr(&o));
+        assert!(stderr(&o).contains(want) && stderr(&o).contains(file), "{file}: {}", stderr(&o));
+        assert!(t.elapsed().as_secs() < 10);
+    }
+    let good = write(dir.path(), "good.tsv", format!("{header}{}", row("a", "0.05", id)).as_bytes());
+    let o = dfc(&["eval", &good, "--methods", ","]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("--methods names no method"), "{}", stderr(&o));
+    let o = dfc(&["eval", &good, "--datasets", "kitti"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("--datasets kitti"), "{}", stderr(&o));
+    let log = write(dir.path(), "gt.log", b"0 1 60\n1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n");
+    let o = dfc(&["eval", &log]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("every fragment pair of the gt.log is missing"), "{}", stderr(&o));
+}

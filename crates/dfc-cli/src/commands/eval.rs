@@ -50,10 +50,23 @@ fn load_pair(p: &PairSpec) -> Result<(PointCloud, PointCloud)> {
 /// Runs the command.
 pub fn run(cli: &Cli, args: &EvalArgs) -> Result<u8> {
     let methods: Vec<_> = args.methods.iter().flatten().map(|&m| (m.name().to_string(), m)).collect();
+    if methods.is_empty() {
+        anyhow::bail!("--methods names no method (expected a comma-separated list such as sc2,geometric)");
+    }
     let base = super::build_config(cli, &args.pipeline)?;
     let mut pairs = read_manifest(&args.manifest, args.fragments.as_deref())?;
+    if pairs.is_empty() {
+        anyhow::bail!("the manifest holds no pairs: {}", args.manifest.display());
+    }
     if !args.datasets.is_empty() {
         pairs.retain(|p| args.datasets.iter().any(|d| d == &p.dataset));
+        if pairs.is_empty() {
+            anyhow::bail!(
+                "no pair of the manifest is in --datasets {}: {}",
+                args.datasets.join(","),
+                args.manifest.display()
+            );
+        }
     }
     let is_gt_log = args.manifest.extension().is_some_and(|e| e == "log")
         || (args.manifest.is_dir() && !args.manifest.join("pairs.tsv").is_file());
@@ -69,6 +82,13 @@ pub fn run(cli: &Cli, args: &EvalArgs) -> Result<u8> {
             missing[0]
         );
         pairs.retain(|p| !missing.contains(&p.name));
+        if pairs.is_empty() {
+            anyhow::bail!(
+                "every fragment pair of the gt.log is missing (first: {}); give their folder with --fragments: {}",
+                missing[0],
+                args.manifest.display()
+            );
+        }
     }
     if let Some(n) = args.limit {
         pairs.truncate(n);

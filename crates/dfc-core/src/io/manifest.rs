@@ -84,6 +84,24 @@ pub(crate) fn parse_transform(text: &str, what: &str, line: usize, path: &Path) 
             ),
         ));
     }
+    // Orthonormal columns (a shear can have determinant 1) and a last row of 0 0 0 1.
+    let off = (0..3)
+        .flat_map(|a| (0..3).map(move |b| (a, b)))
+        .map(|(a, b)| {
+            let dot: f64 = (0..3).map(|k| r[k][a] * r[k][b]).sum();
+            (dot - if a == b { 1.0 } else { 0.0 }).abs()
+        })
+        .fold(0.0f64, f64::max);
+    let last_row =
+        m[12..].iter().zip([0.0, 0.0, 0.0, 1.0]).map(|(x, want)| (x - want).abs()).fold(0.0, f64::max);
+    if !(off <= 1e-3 && last_row <= 1e-6) {
+        return Err(Error::format(
+            path,
+            format!(
+                "line {line}: `{what}` is not a rigid transform (a rotation and a translation with last row 0 0 0 1)"
+            ),
+        ));
+    }
     Ok(t)
 }
 
@@ -131,15 +149,31 @@ pub(crate) fn read_tsv(path: &Path, header: &str) -> Result<Vec<(usize, Vec<Stri
 pub fn read_pairs_tsv(path: &Path) -> Result<Vec<PairSpec>> {
     let base = path.parent().unwrap_or_else(|| Path::new("."));
     let mut pairs = Vec::new();
+    let mut seen = std::collections::HashMap::new();
     for (n, f) in read_tsv(path, PAIRS_HEADER)? {
+        let name = f[0].trim().to_string();
+        if name.is_empty() {
+            return Err(Error::format(path, format!("line {n}: the pair has no name")));
+        }
+        if let Some(first) = seen.insert(name.clone(), n) {
+            return Err(Error::format(path, format!("line {n}: pair `{name}` is already on line {first}")));
+        }
+        let positive = |what: &str, text: &str| -> Result<f64> {
+            let v = parse_f64(text, what, n, path)?;
+            if v.is_finite() && v > 0.0 {
+                Ok(v)
+            } else {
+                Err(Error::format(path, format!("line {n}: `{what}` must be a positive number, got {v}")))
+            }
+        };
         pairs.push(PairSpec {
-            name: f[0].trim().to_string(),
+            name,
             dataset: f[1].trim().to_string(),
             source: base.join(f[2].trim()),
             target: base.join(f[3].trim()),
-            re_max_deg: parse_f64(&f[4], "re_max_deg", n, path)?,
-            te_max_m: parse_f64(&f[5], "te_max_m", n, path)?,
-            voxel_m: parse_f64(&f[6], "voxel_m", n, path)?,
+            re_max_deg: positive("re_max_deg", &f[4])?,
+            te_max_m: positive("te_max_m", &f[5])?,
+            voxel_m: positive("voxel_m", &f[6])?,
             target_from_source: parse_matrix(&f[7], n, path)?,
         });
     }
@@ -282,6 +316,36 @@ mod tests {
         assert!(err.contains("line 2") && err.contains("te_max_m"), "{err}");
         std::fs::write(&p, "bad header\n").unwrap();
         assert!(read_pairs_tsv(&p).is_err());
+        // Every row checked when the manifest is read, naming the file and the line.
+        let id = "1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1";
+        for (rows, want) in [
+            (format!("a\tb\tc\td\t15\t0.3\t0\t{id}\n"), "line 2: `voxel_m` must be a positive number"),
+            (format!("a\tb\tc\td\t15\t0.3\t-0.05\t{id}\n"), "line 2: `voxel_m` must be a positive number"),
+            (
+                format!("a\tb\tc\td\t15\t0.3\t0.05\t{id}\na\tb\tc\td\t15\t0.3\t0.05\t{id}\n"),
+                "line 3: pair `a` is already on line 2",
+            ),
+            (
+                "a\tb\tc\td\t15\t0.3\t0.05\t2 0 0 0 0 2 0 0 0 0 2 0 0 0 0 1\n".to_string(),
+                "line 2: `target_from_source` is not a rigid transform",
+            ),
+            (
+                "a\tb\tc\td\t15\t0.3\t0.05\t0 0 0 0 0 0 0 0 0 0 0 0 0 0 0 0\n".to_string(),
+                "not a rigid transform",
+            ),
+            (
+                "a\tb\tc\td\t15\t0.3\t0.05\t1 0.5 0 0 0 1 0 0 0 0 1 0 0 0 0 1\n".to_string(),
+                "not a rigid transform",
+            ),
+            (
+                "a\tb\tc\td\t15\t0.3\t0.05\t1 0 0 0 0 1 0 0 0 0 1 0 0 0 1 1\n".to_string(),
+                "not a rigid transform",
+            ),
+        ] {
+            std::fs::write(&p, format!("{PAIRS_HEADER}\n{rows}")).unwrap();
+            let err = read_pairs_tsv(&p).unwrap_err().to_string();
+            assert!(err.contains(want) && err.contains("pairs.tsv"), "{rows}: {err}");
+        }
     }
 
     #[test]
