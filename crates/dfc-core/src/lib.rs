@@ -56,6 +56,7 @@ pub mod model;
 pub mod multiway;
 pub mod pipeline;
 pub mod refine;
+pub mod simd;
 pub mod solver;
 
 pub use cloud::{Correspondences, Point, PointCloud};

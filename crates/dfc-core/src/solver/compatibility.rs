@@ -8,38 +8,7 @@
 use rayon::prelude::*;
 
 use crate::cloud::Correspondences;
-
-/// Runs `f` compiled for AVX2 when the CPU has it, else for the baseline: the one dispatch every
-/// vectorised kernel of the solvers uses. (An AVX-512 tier of the portable loops measured no
-/// faster: LLVM keeps 256-bit vectors; the AVX-512 kernels are explicit intrinsics.)
-///
-/// The kernels are `#[inline(always)]`, so each copy is vectorised for its instruction set. FMA
-/// is deliberately not enabled: without it both copies perform the same IEEE operations in the
-/// same order, so results are bit-identical on every x86-64 CPU. `popcnt` is enabled with AVX2
-/// (every AVX2 CPU has it) for the bit-row counts of [`super::sc2`]: integers, identical either way.
-#[inline(always)]
-pub(crate) fn avx2_or_baseline<T>(f: impl FnOnce() -> T) -> T {
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx2,popcnt")]
-        fn avx2<T>(f: impl FnOnce() -> T) -> T {
-            f()
-        }
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("popcnt") {
-            // SAFETY: the CPU supports AVX2 and POPCNT, checked on the line above.
-            #[allow(unsafe_code)]
-            return unsafe { avx2(f) };
-        }
-    }
-    f()
-}
-
-/// `self.kernel(args)` through [`avx2_or_baseline`]; an expression (it returns from nothing).
-macro_rules! simd_dispatch {
-    ($self:ident . $kernel:ident ( $($arg:expr),* )) => {
-        avx2_or_baseline(|| $self.$kernel($($arg),*))
-    };
-}
+use crate::simd::{self, Level, sum_lanes};
 
 /// The compatibility degree of every row `x y z x' y' z'` with sigma = `tau_m` (in f32, as the
 /// network's training computes it): the `degree` input of models that take one
@@ -113,7 +82,12 @@ impl SoaCorrespondences {
     /// `sum_i max(0, 1 - r_i^2 / tau2)`. Vectorised; summed in a fixed order.
     #[must_use]
     pub fn count_inliers(&self, m: &[[f32; 4]; 3], tau2: f32) -> (usize, f64) {
-        simd_dispatch!(self.count_kernel(m, tau2))
+        self.count_inliers_at(simd::level(), m, tau2)
+    }
+
+    /// [`Self::count_inliers`] at `level`.
+    fn count_inliers_at(&self, level: Level, m: &[[f32; 4]; 3], tau2: f32) -> (usize, f64) {
+        level.vectorised(|| self.count_kernel(m, tau2))
     }
 
     #[inline(always)]
@@ -177,11 +151,11 @@ impl SoaCorrespondences {
     /// vectors are added in block order, so the result does not depend on the thread count.
     #[must_use]
     pub fn degrees(&self, inv_sigma2: f32) -> Vec<f32> {
-        self.degrees_with(inv_sigma2, wide_degrees())
+        self.degrees_at(simd::level(), inv_sigma2)
     }
 
-    /// [`Self::degrees`], with the AVX-512 kernel (`wide`, only where the CPU has it) or without.
-    fn degrees_with(&self, inv_sigma2: f32, wide: bool) -> Vec<f32> {
+    /// [`Self::degrees`] at `level` (the AVX-512 kernel where [`Level::avx512`]).
+    fn degrees_at(&self, level: Level, inv_sigma2: f32) -> Vec<f32> {
         const ROWS: usize = 64;
         let n = self.len();
         let blocks = n.div_ceil(ROWS);
@@ -189,7 +163,7 @@ impl SoaCorrespondences {
             .into_par_iter()
             .map(|b| {
                 let rows = (b * ROWS)..((b + 1) * ROWS).min(n);
-                simd_dispatch!(self.degree_block(rows, inv_sigma2, wide))
+                level.vectorised(|| self.degree_block(rows, inv_sigma2, level))
             })
             .collect();
         let mut out = vec![0.0f32; n];
@@ -206,8 +180,13 @@ impl SoaCorrespondences {
     /// `N * N / stride` pairs instead of `N * N / 2`; deterministic whatever the thread count.
     #[must_use]
     pub fn degrees_sampled(&self, inv_sigma2: f32, stride: usize) -> Vec<f32> {
+        self.degrees_sampled_at(simd::level(), inv_sigma2, stride)
+    }
+
+    /// [`Self::degrees_sampled`] at `level`.
+    fn degrees_sampled_at(&self, level: Level, inv_sigma2: f32, stride: usize) -> Vec<f32> {
         if stride <= 1 {
-            return self.degrees(inv_sigma2);
+            return self.degrees_at(level, inv_sigma2);
         }
         let cols = Self {
             sx: self.sx.iter().step_by(stride).copied().collect(),
@@ -224,7 +203,7 @@ impl SoaCorrespondences {
             for (o, d) in chunk.iter_mut().enumerate() {
                 let i = b * 64 + o;
                 let p = [self.sx[i], self.sy[i], self.sz[i], self.tx[i], self.ty[i], self.tz[i]];
-                simd_dispatch!(cols.cross_kernel(p, 0, inv_sigma2, &mut row));
+                level.vectorised(|| cols.cross_kernel(p, 0, inv_sigma2, &mut row));
                 // Column i itself (c_ii = 1) when i is sampled.
                 let own = if i % stride == 0 { 1.0 } else { 0.0 };
                 *d = (sum_lanes(&row) - own) * stride as f32;
@@ -239,11 +218,22 @@ impl SoaCorrespondences {
     /// `N * N / 2`. The others keep their estimates. Deterministic whatever the thread count.
     #[must_use]
     pub fn degrees_reranked(&self, inv_sigma2: f32, stride: usize, candidates: usize) -> Vec<f32> {
+        self.degrees_reranked_at(simd::level(), inv_sigma2, stride, candidates)
+    }
+
+    /// [`Self::degrees_reranked`] at `level`.
+    fn degrees_reranked_at(
+        &self,
+        level: Level,
+        inv_sigma2: f32,
+        stride: usize,
+        candidates: usize,
+    ) -> Vec<f32> {
         let n = self.len();
         if stride <= 1 || candidates >= n / 2 {
-            return self.degrees(inv_sigma2);
+            return self.degrees_at(level, inv_sigma2);
         }
-        let mut out = self.degrees_sampled(inv_sigma2, stride);
+        let mut out = self.degrees_sampled_at(level, inv_sigma2, stride);
         let mut order: Vec<u32> = (0..n as u32).collect();
         let by_estimate = |a: &u32, b: &u32| out[*b as usize].total_cmp(&out[*a as usize]).then(a.cmp(b));
         if candidates > 0 {
@@ -255,7 +245,7 @@ impl SoaCorrespondences {
             .map_init(
                 || vec![0.0f32; n],
                 |row, &i| {
-                    self.row_from(i as usize, 0, inv_sigma2, row);
+                    self.row_from_at(level, i as usize, 0, inv_sigma2, row);
                     // c_ii = 1 is in the row: take it out.
                     sum_lanes(row) - 1.0
                 },
@@ -270,8 +260,9 @@ impl SoaCorrespondences {
     /// Row sums of the upper triangle for `rows`, and their column contributions. (Two
     /// vectorised passes per row; a fused single pass measured 4x slower: it did not vectorise.)
     #[inline(always)]
-    fn degree_block(&self, rows: std::ops::Range<usize>, inv_sigma2: f32, wide: bool) -> Vec<f32> {
+    fn degree_block(&self, rows: std::ops::Range<usize>, inv_sigma2: f32, level: Level) -> Vec<f32> {
         let n = self.len();
+        let wide = level.avx512();
         let mut acc = vec![0.0f32; n];
         // The AVX-512 kernel sums its row in place: the row buffer is for the portable pass only.
         let mut row = if wide { Vec::new() } else { vec![0.0f32; n] };
@@ -279,7 +270,7 @@ impl SoaCorrespondences {
             #[cfg(target_arch = "x86_64")]
             if wide {
                 let p = [self.sx[i], self.sy[i], self.sz[i], self.tx[i], self.ty[i], self.tz[i]];
-                // SAFETY: `wide` is only true when the CPU supports AVX-512F (`wide_degrees`).
+                // SAFETY: `level.avx512()` holds only where the CPU supports AVX-512F.
                 #[allow(unsafe_code)]
                 let sum = unsafe {
                     avx512::cross_accumulate(self, p, i + 1, inv_sigma2, n - i - 1, &mut acc[i + 1..])
@@ -299,7 +290,12 @@ impl SoaCorrespondences {
 
     /// Writes `c_ij` for `j` in `start..start + out.len()` into `out`.
     pub fn row_from(&self, i: usize, start: usize, inv_sigma2: f32, out: &mut [f32]) {
-        simd_dispatch!(self.row_kernel(i, start, inv_sigma2, out));
+        self.row_from_at(simd::level(), i, start, inv_sigma2, out);
+    }
+
+    /// [`Self::row_from`] at `level`.
+    fn row_from_at(&self, level: Level, i: usize, start: usize, inv_sigma2: f32, out: &mut [f32]) {
+        level.vectorised(|| self.row_kernel(i, start, inv_sigma2, out));
     }
 
     #[inline(always)]
@@ -331,24 +327,10 @@ impl SoaCorrespondences {
     }
 }
 
-/// Whether the degrees use the AVX-512 kernel: the CPU has AVX-512F, and `DFC_NO_AVX512` is unset
-/// (for measuring the portable path; both give bit-identical results).
-fn wide_degrees() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        static WIDE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-        *WIDE.get_or_init(|| {
-            std::arch::is_x86_feature_detected!("avx512f") && std::env::var_os("DFC_NO_AVX512").is_none()
-        })
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    false
-}
-
 /// The pair formula of `cross_kernel` in explicit 16-lane AVX-512 (LLVM keeps 256-bit vectors
 /// when it vectorises the portable loop), fused with the column accumulation of `degree_block`.
 /// Every output lane performs the same IEEE operations in the same order as the portable loop
-/// (no FMA), so results are bit-identical to it.
+/// (no FMA), so results are bit-identical to it. Called where [`Level::avx512`] holds.
 #[cfg(target_arch = "x86_64")]
 #[allow(unsafe_code)]
 mod avx512 {
@@ -431,55 +413,12 @@ mod avx512 {
         let mut l = [0.0f32; 8];
         // SAFETY: `l` holds 8 values.
         unsafe { _mm256_storeu_ps(l.as_mut_ptr(), lanes) };
-        let mut sum = ((l[0] + l[4]) + (l[1] + l[5])) + ((l[2] + l[6]) + (l[3] + l[7]));
+        let mut sum = crate::simd::combine8(&l);
         for v in &rest[full - rest_from..len - rest_from] {
             sum += v;
         }
         sum
     }
-}
-
-/// Sum of `v` over eight interleaved lanes (vectorisable, and always in the same order).
-#[inline(always)]
-#[must_use]
-pub fn sum_lanes(v: &[f32]) -> f32 {
-    let mut lanes = [0.0f32; 8];
-    let chunks = v.chunks_exact(8);
-    let rest = chunks.remainder();
-    for c in chunks {
-        for k in 0..8 {
-            lanes[k] += c[k];
-        }
-    }
-    let mut s =
-        ((lanes[0] + lanes[4]) + (lanes[1] + lanes[5])) + ((lanes[2] + lanes[6]) + (lanes[3] + lanes[7]));
-    for x in rest {
-        s += x;
-    }
-    s
-}
-
-/// Dot product over eight interleaved lanes.
-#[inline(always)]
-#[must_use]
-pub fn dot_lanes(a: &[f32], b: &[f32]) -> f32 {
-    let mut lanes = [0.0f32; 8];
-    let n = a.len().min(b.len());
-    let (a, b) = (&a[..n], &b[..n]);
-    let ca = a.chunks_exact(8);
-    let cb = b.chunks_exact(8);
-    let (ra, rb) = (ca.remainder(), cb.remainder());
-    for (x, y) in ca.zip(cb) {
-        for k in 0..8 {
-            lanes[k] += x[k] * y[k];
-        }
-    }
-    let mut s =
-        ((lanes[0] + lanes[4]) + (lanes[1] + lanes[5])) + ((lanes[2] + lanes[6]) + (lanes[3] + lanes[7]));
-    for (x, y) in ra.iter().zip(rb) {
-        s += x * y;
-    }
-    s
 }
 
 #[cfg(test)]
@@ -504,16 +443,29 @@ mod tests {
     }
 
     #[test]
-    fn avx512_degrees_are_bit_identical_to_the_portable_ones() {
+    fn every_level_gives_the_dispatched_bits() {
         // 701 rows: a tail of every length below 16 occurs among the rows' upper triangles.
-        let (c, _) = noisy_problem(9, 701, 0.2);
+        let (c, truth) = noisy_problem(9, 701, 0.2);
         let soa = SoaCorrespondences::new(&c);
-        let portable = soa.degrees_with(100.0, false);
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            assert_eq!(soa.degrees_with(100.0, true), portable);
-        }
-        assert_eq!(soa.degrees(100.0), portable);
+        let m = truth.to_f32();
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let degrees = bits(&soa.degrees(100.0));
+        let sampled = bits(&soa.degrees_sampled(100.0, 4));
+        let reranked = bits(&soa.degrees_reranked(100.0, 8, 100));
+        let (count, score) = soa.count_inliers(&m, 0.01);
+        let mut row = vec![0.0f32; 690];
+        soa.row_from(11, 7, 100.0, &mut row);
+        let row = bits(&row);
+        crate::simd::for_each_level("compatibility kernels", |level| {
+            assert_eq!(bits(&soa.degrees_at(level, 100.0)), degrees, "{level:?}");
+            assert_eq!(bits(&soa.degrees_sampled_at(level, 100.0, 4)), sampled, "{level:?}");
+            assert_eq!(bits(&soa.degrees_reranked_at(level, 100.0, 8, 100)), reranked, "{level:?}");
+            let (k, s) = soa.count_inliers_at(level, &m, 0.01);
+            assert_eq!((k, s.to_bits()), (count, score.to_bits()), "{level:?}");
+            let mut r = vec![0.0f32; 690];
+            soa.row_from_at(level, 11, 7, 100.0, &mut r);
+            assert_eq!(bits(&r), row, "{level:?}");
+        });
     }
 
     #[test]
@@ -538,12 +490,5 @@ mod tests {
             .unwrap()
             .install(|| soa.degrees_sampled(100.0, 4));
         assert_eq!(est, d1);
-    }
-
-    #[test]
-    fn lane_sums() {
-        let v: Vec<f32> = (0..37).map(|i| i as f32).collect();
-        assert_eq!(sum_lanes(&v), 666.0);
-        assert_eq!(dot_lanes(&v, &v), (0..37).map(|i| (i * i) as f32).sum::<f32>());
     }
 }

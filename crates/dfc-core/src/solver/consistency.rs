@@ -16,11 +16,12 @@
 use rayon::prelude::*;
 
 use super::SolverResult;
-use super::compatibility::{SoaCorrespondences, dot_lanes};
+use super::compatibility::SoaCorrespondences;
 use super::svd::weighted_procrustes;
 use super::verify::{Hypothesis, inlier_mask, runner_up_inliers};
 use crate::cloud::Correspondences;
 use crate::geometry::Transform;
+use crate::simd::{self, Level, dot_lanes};
 
 /// Parameters of the consistency solver.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -181,7 +182,7 @@ pub fn top_k(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) {
         return;
     }
     if row.len() / W >= 4 * k {
-        top_k_by_threshold(row, k, top);
+        top_k_by_threshold(simd::level(), row, k, top);
         return;
     }
     // `top` is a binary min-heap under `weaker` (the entry to evict first at the root), so a
@@ -217,8 +218,8 @@ pub fn top_k(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) {
 /// the entries at or above it; those few are collected and the k best selected exactly (larger
 /// value first, then lower index). Two vectorisable passes instead of a heap update per entry
 /// that beats the running floor (seed rows hold hundreds of near-1 values).
-fn top_k_by_threshold(row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) {
-    super::compatibility::avx2_or_baseline(|| threshold_kernel(row, k, top));
+fn top_k_by_threshold(level: Level, row: &[f32], k: usize, top: &mut Vec<(f32, u32)>) {
+    level.vectorised(|| threshold_kernel(row, k, top));
 }
 
 #[inline(always)]
@@ -535,6 +536,19 @@ pub(crate) mod tests {
                 assert_eq!(got, want, "len {len}, positive {frac_positive}");
             }
         }
+    }
+
+    #[test]
+    fn top_k_by_threshold_is_the_same_at_every_level() {
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let row: Vec<f32> = (0..5003).map(|_| f32::from(rng.random_range(0u8..40)) / 20.0 - 0.5).collect();
+        let mut want = Vec::new();
+        top_k(&row, 40, &mut want);
+        crate::simd::for_each_level("top_k_by_threshold", |level| {
+            let mut got = Vec::new();
+            top_k_by_threshold(level, &row, 40, &mut got);
+            assert_eq!(got, want, "{level:?}");
+        });
     }
 
     #[test]

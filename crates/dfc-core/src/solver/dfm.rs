@@ -15,12 +15,13 @@
 use rayon::prelude::*;
 
 use super::SolverResult;
-use super::compatibility::{SoaCorrespondences, dot_lanes};
+use super::compatibility::SoaCorrespondences;
 use super::consistency::{local_set, principal_vector, top_k};
 use super::svd::weighted_procrustes;
 use super::verify::{Hypothesis, inlier_mask, runner_up_inliers};
 use crate::cloud::Correspondences;
 use crate::geometry::Transform;
+use crate::simd::{self, Level, dot_lanes};
 
 /// How the weights of a local consistency matrix are obtained.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -131,7 +132,7 @@ pub fn solve_traced(
                 top_k(sim, k, top);
                 let local = local_set(s, top);
                 let m = local.len();
-                let mut mat = local_dots(features, dim, &local);
+                let mut mat = local_dots(simd::level(), features, dim, &local);
                 for (i, e) in mat.iter_mut().enumerate() {
                     // Zero diagonal, as `symmetric_matrix`.
                     *e = if i % (m + 1) == 0 { 0.0 } else { (1.0 - (2.0 - 2.0 * *e) * inv_sigma2).max(0.0) };
@@ -209,6 +210,11 @@ pub fn solve_traced(
 /// a reason not found; this kernel measures the same in both.)
 #[must_use]
 pub fn seed_similarities(features: &[f32], dim: usize, seeds: &[u32]) -> Vec<f32> {
+    seed_similarities_at(simd::level(), features, dim, seeds)
+}
+
+/// [`seed_similarities`] at `level`.
+fn seed_similarities_at(level: Level, features: &[f32], dim: usize, seeds: &[u32]) -> Vec<f32> {
     let n = features.len() / dim.max(1);
     let s = seeds.len();
     if dim == 0 || s == 0 {
@@ -220,7 +226,7 @@ pub fn seed_similarities(features: &[f32], dim: usize, seeds: &[u32]) -> Vec<f32
             let rows = t * TILE..((t + 1) * TILE).min(n);
             let tr = transposed_tile(features, dim, rows);
             let mut tile = vec![0.0f32; s * TILE];
-            similarity_tile(features, dim, seeds, &tr, &mut tile);
+            similarity_tile(level, features, dim, seeds, &tr, &mut tile);
             tile
         })
         .collect();
@@ -237,7 +243,7 @@ pub fn seed_similarities(features: &[f32], dim: usize, seeds: &[u32]) -> Vec<f32
 
 /// `f_a . f_b` for every pair of the local set (row-major `m x m`, symmetric; the diagonal too).
 /// Each product is computed once, for `a <= b`, by [`dots4`]: four rows share each load of row a.
-fn local_dots(features: &[f32], dim: usize, local: &[u32]) -> Vec<f32> {
+fn local_dots(level: Level, features: &[f32], dim: usize, local: &[u32]) -> Vec<f32> {
     let m = local.len();
     let row = |i: usize| &features[local[i] as usize * dim..(local[i] as usize + 1) * dim];
     let mut mat = vec![0.0f32; m * m];
@@ -245,7 +251,7 @@ fn local_dots(features: &[f32], dim: usize, local: &[u32]) -> Vec<f32> {
         let mut b = a;
         while b < m {
             let rows: [&[f32]; 4] = std::array::from_fn(|q| row((b + q).min(m - 1)));
-            let d = dots4(row(a), rows);
+            let d = dots4(level, row(a), rows);
             for (q, &v) in d.iter().enumerate().take(m - b) {
                 mat[a * m + b + q] = v;
                 mat[(b + q) * m + a] = v;
@@ -257,16 +263,14 @@ fn local_dots(features: &[f32], dim: usize, local: &[u32]) -> Vec<f32> {
 }
 
 /// `a . b[q]` for four rows of `a.len()` values: AVX-512 (16 lanes, fused multiply-adds) where
-/// the CPU has it, else [`dot_lanes`].
-fn dots4(a: &[f32], b: [&[f32]; 4]) -> [f32; 4] {
+/// [`Level::avx512`], else [`dot_lanes`].
+fn dots4(level: Level, a: &[f32], b: [&[f32]; 4]) -> [f32; 4] {
     assert!(b.iter().all(|r| r.len() == a.len()));
     #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports AVX-512F, checked on the line above; lengths asserted.
-            #[allow(unsafe_code)]
-            return unsafe { avx512_dots4(a, b) };
-        }
+    if level.avx512() {
+        // SAFETY: `avx512()` holds only where the CPU supports AVX-512F; lengths asserted.
+        #[allow(unsafe_code)]
+        return unsafe { avx512_dots4(a, b) };
     }
     b.map(|r| dot_lanes(a, r))
 }
@@ -321,21 +325,19 @@ fn transposed_tile(features: &[f32], dim: usize, rows: std::ops::Range<usize>) -
 }
 
 /// `tile[r * TILE + o] = f_{seeds[r]} . row o` of the transposed tile `tr` (`dim x TILE`).
-fn similarity_tile(features: &[f32], dim: usize, seeds: &[u32], tr: &[f32], tile: &mut [f32]) {
+fn similarity_tile(level: Level, features: &[f32], dim: usize, seeds: &[u32], tr: &[f32], tile: &mut [f32]) {
     assert!(tr.len() == dim * TILE && tile.len() == seeds.len() * TILE);
     assert!(seeds.iter().all(|&s| (s as usize + 1) * dim <= features.len()));
     #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports AVX-512F, checked on the line above.
-            #[allow(unsafe_code)]
-            unsafe {
-                avx512_similarity_tile(features, dim, seeds, tr, tile);
-            }
-            return;
+    if level.avx512() {
+        // SAFETY: `avx512()` holds only where the CPU supports AVX-512F; lengths asserted.
+        #[allow(unsafe_code)]
+        unsafe {
+            avx512_similarity_tile(features, dim, seeds, tr, tile);
         }
+        return;
     }
-    super::compatibility::avx2_or_baseline(|| similarity_tile_kernel(features, dim, seeds, tr, tile));
+    level.vectorised(|| similarity_tile_kernel(features, dim, seeds, tr, tile));
 }
 
 /// [`similarity_tile`] in explicit AVX-512: four seeds x 64 rows in 16 accumulators, one fused
@@ -463,7 +465,7 @@ mod tests {
             let f: Vec<f32> = (0..90 * dim).map(|_| r()).collect();
             let local: Vec<u32> = vec![7, 0, 3, 12, 40, 41, 89, 55, 56, 13, 2];
             let m = local.len();
-            let d = local_dots(&f, dim, &local);
+            let d = local_dots(simd::level(), &f, dim, &local);
             for a in 0..m {
                 for b in 0..m {
                     let (x, y) = (&f[local[a] as usize * dim..][..dim], &f[local[b] as usize * dim..][..dim]);

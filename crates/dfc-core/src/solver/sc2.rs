@@ -23,11 +23,12 @@
 use rayon::prelude::*;
 
 use super::SolverResult;
-use super::compatibility::{SoaCorrespondences, avx2_or_baseline};
+use super::compatibility::SoaCorrespondences;
 use super::consistency::{principal_vector, refine_hypothesis, select_seeds};
 use super::svd::weighted_procrustes;
 use super::verify::{Hypothesis, inlier_mask, runner_up_inliers};
 use crate::cloud::Correspondences;
+use crate::simd::{self, Level};
 
 /// The most correspondences the solver takes: its bit matrix is `N * N / 8` bytes (128 MB here).
 pub const MAX_CORRESPONDENCES: usize = 32_768;
@@ -71,12 +72,17 @@ impl BitMatrix {
     /// non-negative).
     #[must_use]
     pub fn new(soa: &SoaCorrespondences, sigma_m: f64) -> Self {
+        Self::new_at(simd::level(), soa, sigma_m)
+    }
+
+    /// [`Self::new`] at `level`.
+    fn new_at(level: Level, soa: &SoaCorrespondences, sigma_m: f64) -> Self {
         let n = soa.len();
         let words = n.div_ceil(64);
         let sigma2 = (sigma_m * sigma_m) as f32;
         let mut bits = vec![0u64; n * words];
         bits.par_chunks_mut(words.max(1)).enumerate().for_each(|(i, out)| {
-            avx2_or_baseline(|| compatible_row(soa, i, sigma2, out));
+            level.vectorised(|| compatible_row(soa, i, sigma2, out));
             out[i / 64] &= !(1u64 << (i % 64));
         });
         Self { n, words, bits }
@@ -170,30 +176,24 @@ fn compatible_row(soa: &SoaCorrespondences, i: usize, sigma2: f32, out: &mut [u6
 
 /// Set bits of `a` (integer arithmetic: the same on every CPU, with or without `popcnt`).
 fn popcount(a: &[u64]) -> u32 {
-    avx2_or_baseline(|| a.iter().map(|w| w.count_ones()).sum())
+    simd::vectorised(|| a.iter().map(|w| w.count_ones()).sum())
 }
 
-/// Set bits of `a & b` (AVX-512 `VPOPCNTQ` eight words at a time where the CPU has it and
-/// `DFC_NO_AVX512` is unset; an integer count, identical on every path).
+/// Set bits of `a & b` (AVX-512 `VPOPCNTQ` eight words at a time where
+/// [`Level::avx512_popcount`]; an integer count, identical on every path).
 fn popcount_and(a: &[u64], b: &[u64]) -> u32 {
+    popcount_and_at(simd::level(), a, b)
+}
+
+/// [`popcount_and`] at `level`.
+fn popcount_and_at(level: Level, a: &[u64], b: &[u64]) -> u32 {
     #[cfg(target_arch = "x86_64")]
-    if wide_popcount() {
-        // SAFETY: `wide_popcount` checked AVX-512F and AVX-512 VPOPCNTDQ.
+    if level.avx512_popcount() {
+        // SAFETY: `avx512_popcount()` holds only where the CPU supports AVX-512F and VPOPCNTDQ.
         #[allow(unsafe_code)]
         return unsafe { popcount_and_avx512(a, b) };
     }
-    avx2_or_baseline(|| a.iter().zip(b).map(|(x, y)| (x & y).count_ones()).sum())
-}
-
-/// Whether [`popcount_and`] uses the AVX-512 kernel.
-#[cfg(target_arch = "x86_64")]
-fn wide_popcount() -> bool {
-    static WIDE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    *WIDE.get_or_init(|| {
-        std::arch::is_x86_feature_detected!("avx512f")
-            && std::arch::is_x86_feature_detected!("avx512vpopcntdq")
-            && std::env::var_os("DFC_NO_AVX512").is_none()
-    })
+    level.vectorised(|| a.iter().zip(b).map(|(x, y)| (x & y).count_ones()).sum())
 }
 
 /// [`popcount_and`] eight words at a time.
@@ -436,16 +436,26 @@ mod tests {
             let b: Vec<u64> = (0..len).map(|_| next()).collect();
             let want: u32 = a.iter().zip(&b).map(|(x, y)| (x & y).count_ones()).sum();
             assert_eq!(popcount_and(&a, &b), want, "len {len}");
-            #[cfg(target_arch = "x86_64")]
-            if wide_popcount() {
-                // SAFETY: checked by wide_popcount.
-                #[allow(unsafe_code)]
-                let got = unsafe { popcount_and_avx512(&a, &b) };
-                assert_eq!(got, want, "len {len}");
-            } else {
-                eprintln!("skipped the AVX-512 popcount check: this CPU lacks AVX-512 VPOPCNTDQ");
-            }
+            simd::for_each_level("popcount_and", |level| {
+                assert_eq!(popcount_and_at(level, &a, &b), want, "len {len} {level:?}");
+            });
         }
+        if !Level::Avx512.avx512_popcount() {
+            eprintln!(
+                "skipped: no AVX-512 VPOPCNTDQ on this CPU (or DFC_NO_AVX512 is set): the portable popcount only"
+            );
+        }
+    }
+
+    #[test]
+    fn bit_matrix_is_the_same_at_every_level() {
+        let truth = Transform::from_axis_angle([0.3, 1.0, -0.2], 1.1, [0.5, -1.0, 2.0]);
+        let c = synthetic(700, 60, &truth, 0.02, 5);
+        let soa = SoaCorrespondences::new(&c);
+        let want = BitMatrix::new(&soa, 0.1);
+        simd::for_each_level("BitMatrix::new", |level| {
+            assert_eq!(BitMatrix::new_at(level, &soa, 0.1).bits, want.bits, "{level:?}");
+        });
     }
 
     #[test]
