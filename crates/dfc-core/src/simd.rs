@@ -3,12 +3,12 @@
 //!
 //! # Levels
 //! [`level`] is detected once per process: [`Level::Avx512`] where the CPU has AVX-512F (and
-//! AVX2) and the environment variable `DFC_NO_AVX512` is unset, else [`Level::Avx2`] where it has
-//! AVX2 and POPCNT, else [`Level::Baseline`]. Each kernel takes the level it runs at (the
+//! the AVX2 set) and the environment variable `DFC_NO_AVX512` is unset, else [`Level::Avx2`] where
+//! it has AVX2, FMA and POPCNT, else [`Level::Baseline`]. Each kernel takes the level it runs at (the
 //! detected one, or a lower one in tests: a level above the detected one runs as the detected
 //! one), so every path can be compared with every other on the same CPU.
 //!
-//! - Portable kernels are plain loops, `#[inline(always)]`, run through [`Level::vectorised`]: at
+//! - Portable kernels are plain loops, `#[inline(always)]`, run through `Level::vectorised`: at
 //!   [`Level::Avx2`] and above they are compiled for AVX2 (LLVM keeps 256-bit vectors even for
 //!   AVX-512, so there is no AVX-512 copy of them), else for the baseline target.
 //! - The explicit AVX-512 kernels (the degree kernel in `solver::compatibility`, the dot products
@@ -16,11 +16,24 @@
 //!   `#[target_feature]` functions and run where [`Level::avx512`] (or
 //!   [`Level::avx512_popcount`]) says so; otherwise their portable twin runs.
 //!
-//! # Identical results on every x86-64 CPU
-//! FMA is not enabled for the AVX2 copies, and the AVX-512 kernels of the learning-free solvers
-//! perform, per output, the same IEEE operations in the same order as their portable twins (lane
-//! sums included: [`sum_lanes`], [`dot_lanes`]), so those give the same bits on every x86-64 CPU.
-//! DFM's AVX-512 dot products use fused multiply-adds: within a rounding of their portable twins.
+//! # Identical results at every level
+//! Every explicit kernel performs, per output, the same IEEE operations in the same order as its
+//! portable twin (lane sums included: [`sum_lanes`], [`dot_lanes`], [`dot16`]). The learning-free
+//! solvers' kernels use no fused multiply-add (the compiler never contracts `a * b + c`, with or
+//! without the `fma` feature). DFM's dot products do, on every path: `f32::mul_add` in the
+//! portable twins, `_mm512_fmadd_ps` in the AVX-512 kernels, in the same order; a fused
+//! multiply-add is correctly rounded wherever it runs (FMA instructions at [`Level::Avx2`] and
+//! above, the C library's `fmaf` at [`Level::Baseline`], where DFM is therefore slow). So the
+//! kernels give the same bits at every level, on every x86-64 CPU: the tests compare every kernel at every level the CPU has with the dispatched one, bit for
+//! bit, and say when they cannot run AVX-512; and `DFC_NO_AVX512` changes speed only (the same
+//! poses for every method, `scripts/compare_poses.py`).
+//!
+//! That is the promise of dfc's own code. Whole registrations also run code that picks its
+//! instructions by CPU itself: faer (weighted Procrustes' SVD, the descriptor PCA of matching,
+//! the eigenvector weighting; `pulp` dispatches to FMA code where the CPU has it), the system
+//! `libm` (glibc selects FMA variants of `exp`, `sin`, ... by CPU) and ONNX Runtime (the
+//! learned model's forward). On one CPU, results are identical run to run and whatever the
+//! thread count; across CPU models, only those libraries can make them differ.
 
 use std::sync::OnceLock;
 
@@ -29,7 +42,7 @@ use std::sync::OnceLock;
 pub enum Level {
     /// The build's baseline target (x86-64: SSE2), or any non-x86-64 CPU.
     Baseline,
-    /// AVX2 and POPCNT: the portable kernels compiled for AVX2.
+    /// AVX2, FMA and POPCNT: the portable kernels compiled for them.
     Avx2,
     /// AVX-512F as well: the explicit AVX-512 kernels (unless `DFC_NO_AVX512` is set).
     Avx512,
@@ -49,7 +62,7 @@ fn detected() -> Detected {
         #[cfg(target_arch = "x86_64")]
         {
             use std::arch::is_x86_feature_detected as has;
-            let avx2 = has!("avx2") && has!("popcnt");
+            let avx2 = has!("avx2") && has!("fma") && has!("popcnt");
             let avx512 = avx2 && has!("avx512f") && std::env::var_os("DFC_NO_AVX512").is_none();
             let level = if avx512 {
                 Level::Avx512
@@ -92,21 +105,22 @@ impl Level {
         self.avx512() && detected().vpopcntdq
     }
 
-    /// Runs `f` compiled for AVX2 (with POPCNT) at [`Level::Avx2`] and above, where the CPU has
+    /// Runs `f` compiled for AVX2, FMA and POPCNT at [`Level::Avx2`] and above, where the CPU has
     /// them, else for the baseline: the one dispatch of the portable kernels, which are
-    /// `#[inline(always)]` so that each copy is vectorised for its instruction set. FMA is not
-    /// enabled, so both copies perform the same IEEE operations in the same order.
+    /// `#[inline(always)]` so that each copy is vectorised for its instruction set. Both copies
+    /// perform the same IEEE operations in the same order (`fma` only lets `f32::mul_add` be one
+    /// instruction instead of a call).
     #[inline(always)]
     pub(crate) fn vectorised<T>(self, f: impl FnOnce() -> T) -> T {
         #[cfg(target_arch = "x86_64")]
         {
-            #[target_feature(enable = "avx2,popcnt")]
+            #[target_feature(enable = "avx2,fma,popcnt")]
             fn avx2<T>(f: impl FnOnce() -> T) -> T {
                 f()
             }
             if self >= Level::Avx2 && level() >= Level::Avx2 {
-                // SAFETY: the CPU supports AVX2 and POPCNT: `level()` is at least `Avx2` only
-                // when both were detected.
+                // SAFETY: the CPU supports AVX2, FMA and POPCNT: `level()` is at least `Avx2`
+                // only when all three were detected.
                 #[allow(unsafe_code)]
                 return unsafe { avx2(f) };
             }
@@ -174,6 +188,40 @@ pub fn dot_lanes(a: &[f32], b: &[f32]) -> f32 {
 
 /// Runs `check` at every level the CPU has, lowest first, for tests that compare each path with
 /// the dispatched one ([`level`]); says on stderr when AVX-512 cannot be compared here.
+/// Dot product over sixteen interleaved lanes (one AVX-512 vector): lane `k` is
+/// `fma(a[16 c + k], b[16 c + k], lane)` for `c` ascending, lanes `k` and `k + 8` are added, those
+/// eight `s` are added as `((s0 + s4) + (s2 + s6)) + ((s1 + s5) + (s3 + s7))`, then the
+/// `len % 16` last products are added in order (a multiply, then an add). The portable twin of
+/// DFM's AVX-512 dot products (`solver::dfm`), bit for bit.
+#[inline(always)]
+#[must_use]
+pub fn dot16(a: &[f32], b: &[f32]) -> f32 {
+    let mut lanes = [0.0f32; 16];
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let ca = a.chunks_exact(16);
+    let cb = b.chunks_exact(16);
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for k in 0..16 {
+            lanes[k] = x[k].mul_add(y[k], lanes[k]);
+        }
+    }
+    let mut s = combine16(&lanes);
+    for (x, y) in ra.iter().zip(rb) {
+        s += x * y;
+    }
+    s
+}
+
+/// The sixteen lanes of [`dot16`] added in its order.
+#[inline(always)]
+#[must_use]
+pub fn combine16(l: &[f32; 16]) -> f32 {
+    let s: [f32; 8] = std::array::from_fn(|k| l[k] + l[k + 8]);
+    ((s[0] + s[4]) + (s[2] + s[6])) + ((s[1] + s[5]) + (s[3] + s[7]))
+}
+
 #[cfg(test)]
 pub(crate) fn for_each_level(what: &str, mut check: impl FnMut(Level)) {
     if level() < Level::Avx512 {
@@ -197,6 +245,7 @@ mod tests {
         assert_eq!(sum_lanes(&v), 666.0);
         let squares = (0..37).map(|i| (i * i) as f32).sum::<f32>();
         assert_eq!(dot_lanes(&v, &v), squares);
+        assert_eq!(dot16(&v, &v), squares);
     }
 
     #[test]

@@ -21,7 +21,7 @@ use super::svd::weighted_procrustes;
 use super::verify::{Hypothesis, inlier_mask, runner_up_inliers};
 use crate::cloud::Correspondences;
 use crate::geometry::Transform;
-use crate::simd::{self, Level, dot_lanes};
+use crate::simd::{self, Level, dot16};
 
 /// How the weights of a local consistency matrix are obtained.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -262,8 +262,8 @@ fn local_dots(level: Level, features: &[f32], dim: usize, local: &[u32]) -> Vec<
     mat
 }
 
-/// `a . b[q]` for four rows of `a.len()` values: AVX-512 (16 lanes, fused multiply-adds) where
-/// [`Level::avx512`], else [`dot_lanes`].
+/// `a . b[q]` for four rows of `a.len()` values, each as [`dot16`] sums it (bit for bit): AVX-512
+/// where [`Level::avx512`], else `dot16` itself.
 fn dots4(level: Level, a: &[f32], b: [&[f32]; 4]) -> [f32; 4] {
     assert!(b.iter().all(|r| r.len() == a.len()));
     #[cfg(target_arch = "x86_64")]
@@ -272,10 +272,11 @@ fn dots4(level: Level, a: &[f32], b: [&[f32]; 4]) -> [f32; 4] {
         #[allow(unsafe_code)]
         return unsafe { avx512_dots4(a, b) };
     }
-    b.map(|r| dot_lanes(a, r))
+    level.vectorised(|| b.map(|r| dot16(a, r)))
 }
 
-/// [`dots4`] in AVX-512.
+/// [`dots4`] in AVX-512: one vector of 16 lanes per row, a fused multiply-add per step, the lanes
+/// added by [`simd::combine16`], then the tail in order, as [`dot16`].
 ///
 /// # Safety
 /// The CPU must support AVX-512F; every `b[q]` has `a.len()` values.
@@ -283,7 +284,7 @@ fn dots4(level: Level, a: &[f32], b: [&[f32]; 4]) -> [f32; 4] {
 #[allow(unsafe_code)]
 #[target_feature(enable = "avx512f")]
 unsafe fn avx512_dots4(a: &[f32], b: [&[f32]; 4]) -> [f32; 4] {
-    use std::arch::x86_64::{_mm512_fmadd_ps, _mm512_loadu_ps, _mm512_reduce_add_ps, _mm512_setzero_ps};
+    use std::arch::x86_64::{_mm512_fmadd_ps, _mm512_loadu_ps, _mm512_setzero_ps, _mm512_storeu_ps};
     let n = a.len();
     let body = n / 16 * 16;
     let mut acc = [_mm512_setzero_ps(); 4];
@@ -299,7 +300,10 @@ unsafe fn avx512_dots4(a: &[f32], b: [&[f32]; 4]) -> [f32; 4] {
         c += 16;
     }
     std::array::from_fn(|q| {
-        let mut v = _mm512_reduce_add_ps(acc[q]);
+        let mut l = [0.0f32; 16];
+        // SAFETY: `l` holds 16 values.
+        unsafe { _mm512_storeu_ps(l.as_mut_ptr(), acc[q]) };
+        let mut v = simd::combine16(&l);
         for c in body..n {
             v += a[c] * b[q][c];
         }
@@ -341,7 +345,8 @@ fn similarity_tile(level: Level, features: &[f32], dim: usize, seeds: &[u32], tr
 }
 
 /// [`similarity_tile`] in explicit AVX-512: four seeds x 64 rows in 16 accumulators, one fused
-/// multiply-add per seed and vector of 16 rows per dimension.
+/// multiply-add per seed and vector of 16 rows per dimension: the operations of
+/// [`similarity_tile_kernel`] in its order, so the same bits.
 ///
 /// # Safety
 /// The CPU must support AVX-512F; the lengths are asserted by [`similarity_tile`].
@@ -379,8 +384,9 @@ unsafe fn avx512_similarity_tile(features: &[f32], dim: usize, seeds: &[u32], tr
     }
 }
 
-/// [`similarity_tile`] in portable code (vectorised by the compiler): the same blocking, a
-/// multiply and an add per step.
+/// [`similarity_tile`] in portable code (vectorised by the compiler): the same blocking, one
+/// fused multiply-add per step (`f32::mul_add`); each output is `fma(a_1, r_1, fma(a_0, r_0, 0))`
+/// and so on over the dimensions in order.
 #[inline(always)]
 fn similarity_tile_kernel(features: &[f32], dim: usize, seeds: &[u32], tr: &[f32], tile: &mut [f32]) {
     for (g, group) in seeds.chunks(4).enumerate() {
@@ -393,7 +399,7 @@ fn similarity_tile_kernel(features: &[f32], dim: usize, seeds: &[u32], tr: &[f32
             for q in 0..4 {
                 let b = a[q][c];
                 for (x, &r) in acc[q].iter_mut().zip(col) {
-                    *x += b * r;
+                    *x = b.mul_add(r, *x);
                 }
             }
         }
@@ -429,39 +435,37 @@ mod tests {
         }
     }
 
+    /// `a . b` as fused multiply-adds over the dimensions in order, as the similarity tiles sum it.
+    fn ordered_dot(a: &[f32], b: &[f32]) -> f32 {
+        a.iter().zip(b).fold(0.0, |s, (x, y)| x.mul_add(*y, s))
+    }
+
     #[test]
-    fn seed_similarities_equal_dot_products() {
+    fn seed_similarities_are_the_ordered_dot_products_at_every_level() {
         let mut r = uniform(3);
         for (n, dim) in [(150usize, 256usize), (70, 13)] {
             let f: Vec<f32> = (0..n * dim).map(|_| r()).collect();
             let seeds: Vec<u32> = vec![5, 0, 149 % n as u32, 17, 3, 3, 64];
             let sims = seed_similarities(&f, dim, &seeds);
-            // The portable kernel on the first tile, whatever the CPU.
-            let tr = transposed_tile(&f, dim, 0..n.min(TILE));
-            let mut portable = vec![0.0f32; seeds.len() * TILE];
-            similarity_tile_kernel(&f, dim, &seeds, &tr, &mut portable);
             for (q, &s) in seeds.iter().enumerate() {
                 for j in 0..n {
                     let (a, b) = (&f[s as usize * dim..(s as usize + 1) * dim], &f[j * dim..(j + 1) * dim]);
-                    let want = f64::from(dot_lanes(a, b));
-                    // Summed in another order than dot_lanes: an error bound of the sum's size.
-                    let bound =
-                        1e-6 * (1.0 + a.iter().zip(b).map(|(x, y)| f64::from((x * y).abs())).sum::<f64>());
-                    let got = f64::from(sims[q * n + j]);
-                    assert!((got - want).abs() <= bound, "n {n} dim {dim} seed {s} j {j}: {got} vs {want}");
-                    if j < TILE {
-                        let p = f64::from(portable[q * TILE + j]);
-                        assert!((p - want).abs() <= bound, "portable: n {n} dim {dim} seed {s} j {j}");
-                    }
+                    let want = ordered_dot(a, b);
+                    assert_eq!(sims[q * n + j].to_bits(), want.to_bits(), "n {n} dim {dim} seed {s} j {j}");
                 }
             }
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            simd::for_each_level("DFM seed similarities", |level| {
+                assert_eq!(bits(&seed_similarities_at(level, &f, dim, &seeds)), bits(&sims), "{level:?}");
+            });
         }
     }
 
     #[test]
-    fn local_dots_are_the_symmetric_dot_products() {
+    fn local_dots_are_dot16_at_every_level() {
         let mut r = uniform(9);
-        for dim in [256usize, 21] {
+        // 256: full vectors; 21 and 40: a tail of 5 and 8 after one and two vectors; 7: tail only.
+        for dim in [256usize, 21, 40, 7] {
             let f: Vec<f32> = (0..90 * dim).map(|_| r()).collect();
             let local: Vec<u32> = vec![7, 0, 3, 12, 40, 41, 89, 55, 56, 13, 2];
             let m = local.len();
@@ -469,11 +473,15 @@ mod tests {
             for a in 0..m {
                 for b in 0..m {
                     let (x, y) = (&f[local[a] as usize * dim..][..dim], &f[local[b] as usize * dim..][..dim]);
-                    let bound = 1e-6 * (1.0 + x.iter().zip(y).map(|(p, q)| (p * q).abs()).sum::<f32>());
-                    assert!((d[a * m + b] - dot_lanes(x, y)).abs() <= bound, "dim {dim} a {a} b {b}");
+                    let want = if a <= b { dot16(x, y) } else { dot16(y, x) };
+                    assert_eq!(d[a * m + b].to_bits(), want.to_bits(), "dim {dim} a {a} b {b}");
                     assert_eq!(d[a * m + b].to_bits(), d[b * m + a].to_bits());
                 }
             }
+            simd::for_each_level("DFM local dot products", |level| {
+                let got = local_dots(level, &f, dim, &local);
+                assert!(got.iter().zip(&d).all(|(g, w)| g.to_bits() == w.to_bits()), "dim {dim} {level:?}");
+            });
         }
     }
 
