@@ -59,6 +59,7 @@ pub mod multiway;
 pub mod pipeline;
 pub mod refine;
 pub mod report;
+pub mod simd;
 pub mod solver;
 
 pub use cloud::{Correspondences, Point, PointCloud};

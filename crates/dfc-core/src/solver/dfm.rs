@@ -15,12 +15,13 @@
 use rayon::prelude::*;
 
 use super::SolverResult;
-use super::compatibility::{SoaCorrespondences, dot_lanes};
+use super::compatibility::SoaCorrespondences;
 use super::consistency::{local_set, principal_vector, top_k};
 use super::svd::weighted_procrustes;
 use super::verify::{Hypothesis, inlier_mask, runner_up_inliers};
 use crate::cloud::Correspondences;
 use crate::geometry::Transform;
+use crate::simd::{self, Level, dot16};
 
 /// How the weights of a local consistency matrix are obtained.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -131,7 +132,7 @@ pub fn solve_traced(
                 top_k(sim, k, top);
                 let local = local_set(s, top);
                 let m = local.len();
-                let mut mat = local_dots(features, dim, &local);
+                let mut mat = local_dots(simd::level(), features, dim, &local);
                 for (i, e) in mat.iter_mut().enumerate() {
                     // Zero diagonal, as `symmetric_matrix`.
                     *e = if i % (m + 1) == 0 { 0.0 } else { (1.0 - (2.0 - 2.0 * *e) * inv_sigma2).max(0.0) };
@@ -209,6 +210,11 @@ pub fn solve_traced(
 /// a reason not found; this kernel measures the same in both.)
 #[must_use]
 pub fn seed_similarities(features: &[f32], dim: usize, seeds: &[u32]) -> Vec<f32> {
+    seed_similarities_at(simd::level(), features, dim, seeds)
+}
+
+/// [`seed_similarities`] at `level`.
+fn seed_similarities_at(level: Level, features: &[f32], dim: usize, seeds: &[u32]) -> Vec<f32> {
     let n = features.len() / dim.max(1);
     let s = seeds.len();
     if dim == 0 || s == 0 {
@@ -220,7 +226,7 @@ pub fn seed_similarities(features: &[f32], dim: usize, seeds: &[u32]) -> Vec<f32
             let rows = t * TILE..((t + 1) * TILE).min(n);
             let tr = transposed_tile(features, dim, rows);
             let mut tile = vec![0.0f32; s * TILE];
-            similarity_tile(features, dim, seeds, &tr, &mut tile);
+            similarity_tile(level, features, dim, seeds, &tr, &mut tile);
             tile
         })
         .collect();
@@ -237,7 +243,7 @@ pub fn seed_similarities(features: &[f32], dim: usize, seeds: &[u32]) -> Vec<f32
 
 /// `f_a . f_b` for every pair of the local set (row-major `m x m`, symmetric; the diagonal too).
 /// Each product is computed once, for `a <= b`, by [`dots4`]: four rows share each load of row a.
-fn local_dots(features: &[f32], dim: usize, local: &[u32]) -> Vec<f32> {
+fn local_dots(level: Level, features: &[f32], dim: usize, local: &[u32]) -> Vec<f32> {
     let m = local.len();
     let row = |i: usize| &features[local[i] as usize * dim..(local[i] as usize + 1) * dim];
     let mut mat = vec![0.0f32; m * m];
@@ -245,7 +251,7 @@ fn local_dots(features: &[f32], dim: usize, local: &[u32]) -> Vec<f32> {
         let mut b = a;
         while b < m {
             let rows: [&[f32]; 4] = std::array::from_fn(|q| row((b + q).min(m - 1)));
-            let d = dots4(row(a), rows);
+            let d = dots4(level, row(a), rows);
             for (q, &v) in d.iter().enumerate().take(m - b) {
                 mat[a * m + b + q] = v;
                 mat[(b + q) * m + a] = v;
@@ -256,22 +262,21 @@ fn local_dots(features: &[f32], dim: usize, local: &[u32]) -> Vec<f32> {
     mat
 }
 
-/// `a . b[q]` for four rows of `a.len()` values: AVX-512 (16 lanes, fused multiply-adds) where
-/// the CPU has it, else [`dot_lanes`].
-fn dots4(a: &[f32], b: [&[f32]; 4]) -> [f32; 4] {
+/// `a . b[q]` for four rows of `a.len()` values, each as [`dot16`] sums it (bit for bit): AVX-512
+/// where [`Level::avx512`], else `dot16` itself.
+fn dots4(level: Level, a: &[f32], b: [&[f32]; 4]) -> [f32; 4] {
     assert!(b.iter().all(|r| r.len() == a.len()));
     #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports AVX-512F, checked on the line above; lengths asserted.
-            #[allow(unsafe_code)]
-            return unsafe { avx512_dots4(a, b) };
-        }
+    if level.avx512() {
+        // SAFETY: `avx512()` holds only where the CPU supports AVX-512F; lengths asserted.
+        #[allow(unsafe_code)]
+        return unsafe { avx512_dots4(a, b) };
     }
-    b.map(|r| dot_lanes(a, r))
+    level.vectorised(|| b.map(|r| dot16(a, r)))
 }
 
-/// [`dots4`] in AVX-512.
+/// [`dots4`] in AVX-512: one vector of 16 lanes per row, a fused multiply-add per step, the lanes
+/// added by [`simd::combine16`], then the tail in order, as [`dot16`].
 ///
 /// # Safety
 /// The CPU must support AVX-512F; every `b[q]` has `a.len()` values.
@@ -279,7 +284,7 @@ fn dots4(a: &[f32], b: [&[f32]; 4]) -> [f32; 4] {
 #[allow(unsafe_code)]
 #[target_feature(enable = "avx512f")]
 unsafe fn avx512_dots4(a: &[f32], b: [&[f32]; 4]) -> [f32; 4] {
-    use std::arch::x86_64::{_mm512_fmadd_ps, _mm512_loadu_ps, _mm512_reduce_add_ps, _mm512_setzero_ps};
+    use std::arch::x86_64::{_mm512_fmadd_ps, _mm512_loadu_ps, _mm512_setzero_ps, _mm512_storeu_ps};
     let n = a.len();
     let body = n / 16 * 16;
     let mut acc = [_mm512_setzero_ps(); 4];
@@ -295,7 +300,10 @@ unsafe fn avx512_dots4(a: &[f32], b: [&[f32]; 4]) -> [f32; 4] {
         c += 16;
     }
     std::array::from_fn(|q| {
-        let mut v = _mm512_reduce_add_ps(acc[q]);
+        let mut l = [0.0f32; 16];
+        // SAFETY: `l` holds 16 values.
+        unsafe { _mm512_storeu_ps(l.as_mut_ptr(), acc[q]) };
+        let mut v = simd::combine16(&l);
         for c in body..n {
             v += a[c] * b[q][c];
         }
@@ -321,25 +329,24 @@ fn transposed_tile(features: &[f32], dim: usize, rows: std::ops::Range<usize>) -
 }
 
 /// `tile[r * TILE + o] = f_{seeds[r]} . row o` of the transposed tile `tr` (`dim x TILE`).
-fn similarity_tile(features: &[f32], dim: usize, seeds: &[u32], tr: &[f32], tile: &mut [f32]) {
+fn similarity_tile(level: Level, features: &[f32], dim: usize, seeds: &[u32], tr: &[f32], tile: &mut [f32]) {
     assert!(tr.len() == dim * TILE && tile.len() == seeds.len() * TILE);
     assert!(seeds.iter().all(|&s| (s as usize + 1) * dim <= features.len()));
     #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports AVX-512F, checked on the line above.
-            #[allow(unsafe_code)]
-            unsafe {
-                avx512_similarity_tile(features, dim, seeds, tr, tile);
-            }
-            return;
+    if level.avx512() {
+        // SAFETY: `avx512()` holds only where the CPU supports AVX-512F; lengths asserted.
+        #[allow(unsafe_code)]
+        unsafe {
+            avx512_similarity_tile(features, dim, seeds, tr, tile);
         }
+        return;
     }
-    super::compatibility::avx2_or_baseline(|| similarity_tile_kernel(features, dim, seeds, tr, tile));
+    level.vectorised(|| similarity_tile_kernel(features, dim, seeds, tr, tile));
 }
 
 /// [`similarity_tile`] in explicit AVX-512: four seeds x 64 rows in 16 accumulators, one fused
-/// multiply-add per seed and vector of 16 rows per dimension.
+/// multiply-add per seed and vector of 16 rows per dimension: the operations of
+/// [`similarity_tile_kernel`] in its order, so the same bits.
 ///
 /// # Safety
 /// The CPU must support AVX-512F; the lengths are asserted by [`similarity_tile`].
@@ -377,8 +384,9 @@ unsafe fn avx512_similarity_tile(features: &[f32], dim: usize, seeds: &[u32], tr
     }
 }
 
-/// [`similarity_tile`] in portable code (vectorised by the compiler): the same blocking, a
-/// multiply and an add per step.
+/// [`similarity_tile`] in portable code (vectorised by the compiler): the same blocking, one
+/// fused multiply-add per step (`f32::mul_add`); each output is `fma(a_1, r_1, fma(a_0, r_0, 0))`
+/// and so on over the dimensions in order.
 #[inline(always)]
 fn similarity_tile_kernel(features: &[f32], dim: usize, seeds: &[u32], tr: &[f32], tile: &mut [f32]) {
     for (g, group) in seeds.chunks(4).enumerate() {
@@ -391,7 +399,7 @@ fn similarity_tile_kernel(features: &[f32], dim: usize, seeds: &[u32], tr: &[f32
             for q in 0..4 {
                 let b = a[q][c];
                 for (x, &r) in acc[q].iter_mut().zip(col) {
-                    *x += b * r;
+                    *x = b.mul_add(r, *x);
                 }
             }
         }
@@ -427,51 +435,53 @@ mod tests {
         }
     }
 
+    /// `a . b` as fused multiply-adds over the dimensions in order, as the similarity tiles sum it.
+    fn ordered_dot(a: &[f32], b: &[f32]) -> f32 {
+        a.iter().zip(b).fold(0.0, |s, (x, y)| x.mul_add(*y, s))
+    }
+
     #[test]
-    fn seed_similarities_equal_dot_products() {
+    fn seed_similarities_are_the_ordered_dot_products_at_every_level() {
         let mut r = uniform(3);
         for (n, dim) in [(150usize, 256usize), (70, 13)] {
             let f: Vec<f32> = (0..n * dim).map(|_| r()).collect();
             let seeds: Vec<u32> = vec![5, 0, 149 % n as u32, 17, 3, 3, 64];
             let sims = seed_similarities(&f, dim, &seeds);
-            // The portable kernel on the first tile, whatever the CPU.
-            let tr = transposed_tile(&f, dim, 0..n.min(TILE));
-            let mut portable = vec![0.0f32; seeds.len() * TILE];
-            similarity_tile_kernel(&f, dim, &seeds, &tr, &mut portable);
             for (q, &s) in seeds.iter().enumerate() {
                 for j in 0..n {
                     let (a, b) = (&f[s as usize * dim..(s as usize + 1) * dim], &f[j * dim..(j + 1) * dim]);
-                    let want = f64::from(dot_lanes(a, b));
-                    // Summed in another order than dot_lanes: an error bound of the sum's size.
-                    let bound =
-                        1e-6 * (1.0 + a.iter().zip(b).map(|(x, y)| f64::from((x * y).abs())).sum::<f64>());
-                    let got = f64::from(sims[q * n + j]);
-                    assert!((got - want).abs() <= bound, "n {n} dim {dim} seed {s} j {j}: {got} vs {want}");
-                    if j < TILE {
-                        let p = f64::from(portable[q * TILE + j]);
-                        assert!((p - want).abs() <= bound, "portable: n {n} dim {dim} seed {s} j {j}");
-                    }
+                    let want = ordered_dot(a, b);
+                    assert_eq!(sims[q * n + j].to_bits(), want.to_bits(), "n {n} dim {dim} seed {s} j {j}");
                 }
             }
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            simd::for_each_level("DFM seed similarities", |level| {
+                assert_eq!(bits(&seed_similarities_at(level, &f, dim, &seeds)), bits(&sims), "{level:?}");
+            });
         }
     }
 
     #[test]
-    fn local_dots_are_the_symmetric_dot_products() {
+    fn local_dots_are_dot16_at_every_level() {
         let mut r = uniform(9);
-        for dim in [256usize, 21] {
+        // 256: full vectors; 21 and 40: a tail of 5 and 8 after one and two vectors; 7: tail only.
+        for dim in [256usize, 21, 40, 7] {
             let f: Vec<f32> = (0..90 * dim).map(|_| r()).collect();
             let local: Vec<u32> = vec![7, 0, 3, 12, 40, 41, 89, 55, 56, 13, 2];
             let m = local.len();
-            let d = local_dots(&f, dim, &local);
+            let d = local_dots(simd::level(), &f, dim, &local);
             for a in 0..m {
                 for b in 0..m {
                     let (x, y) = (&f[local[a] as usize * dim..][..dim], &f[local[b] as usize * dim..][..dim]);
-                    let bound = 1e-6 * (1.0 + x.iter().zip(y).map(|(p, q)| (p * q).abs()).sum::<f32>());
-                    assert!((d[a * m + b] - dot_lanes(x, y)).abs() <= bound, "dim {dim} a {a} b {b}");
+                    let want = if a <= b { dot16(x, y) } else { dot16(y, x) };
+                    assert_eq!(d[a * m + b].to_bits(), want.to_bits(), "dim {dim} a {a} b {b}");
                     assert_eq!(d[a * m + b].to_bits(), d[b * m + a].to_bits());
                 }
             }
+            simd::for_each_level("DFM local dot products", |level| {
+                let got = local_dots(level, &f, dim, &local);
+                assert!(got.iter().zip(&d).all(|(g, w)| g.to_bits() == w.to_bits()), "dim {dim} {level:?}");
+            });
         }
     }
 
