@@ -83,7 +83,7 @@ pub struct PipelineArgs {
     #[arg(long)]
     pub seed: Option<u64>,
     /// Method dfc: the ONNX model (default: the shipped dfc_indoor.onnx, or dfc_outdoor.onnx
-    /// when tau >= 0.3 m).
+    /// when tau >= 0.3 m). Without --method it selects method dfc.
     #[arg(long, value_name = "FILE.onnx")]
     pub model: Option<PathBuf>,
     /// Method dfc: the ONNX Runtime library, a file or a folder (default: searched: ORT_DYLIB_PATH,

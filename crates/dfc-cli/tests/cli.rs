@@ -68,6 +68,20 @@ fn method_dfc_errors_name_the_model() {
     let o = dfc(&["register", &good, &good, "--method", "dfc", "--model", &bogus]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("bogus.onnx") && !stderr(&o).contains("panicked"), "{}", stderr(&o));
+    // --model selects method dfc; with another method, or a folder for a file, exit 2.
+    let o = dfc(&["register", &good, &good, "--model", "/nonexistent/m.onnx"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("/nonexistent/m.onnx"), "{}", stderr(&o));
+    let o = dfc(&["register", &good, &good, "--method", "sc2", "--model", &bogus]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("is for --method dfc, not --method sc2"), "{}", stderr(&o));
+    let folder = dir.path().display().to_string();
+    let o = dfc(&["register", &good, &good, "--method", "dfc", "--model", &folder]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("is a folder; expected an ONNX model file"), "{}", stderr(&o));
+    let o = dfc(&["eval", &data("demo/pairs.tsv"), "--model", &bogus]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("add dfc to --methods"), "{}", stderr(&o));
     // A library file that is not one: exit 2, naming it.
     let lib = write(dir.path(), "libonnxruntime.so", b"not a library");
     let o = dfc(&["register", &good, &good, "--method", "dfc", "--onnxruntime", &lib]);

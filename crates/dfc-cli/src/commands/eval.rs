@@ -53,6 +53,11 @@ pub fn run(cli: &Cli, args: &EvalArgs) -> Result<u8> {
     if methods.is_empty() {
         anyhow::bail!("--methods names no method (expected a comma-separated list such as sc2,geometric)");
     }
+    if let Some(model) = &args.pipeline.model
+        && !methods.iter().any(|(_, m)| *m == dfc_core::Method::Dfc)
+    {
+        anyhow::bail!("--model {} is for method dfc: add dfc to --methods", model.display());
+    }
     let base = super::build_config(cli, &args.pipeline)?;
     let mut pairs = read_manifest(&args.manifest, args.fragments.as_deref())?;
     if pairs.is_empty() {

@@ -8,7 +8,7 @@ mod solve;
 mod synth;
 
 use anyhow::{Context, Result};
-use dfc_core::Config;
+use dfc_core::{Config, Method};
 
 use crate::cli::{Cli, Command, PipelineArgs};
 
@@ -31,9 +31,7 @@ pub fn run(cli: &Cli) -> Result<u8> {
         Command::Synth(args) => synth::run(cli, args),
         Command::Config(args) => {
             let mut config = build_config(cli, &args.pipeline)?;
-            if let Some(m) = args.method {
-                config.solver.method = m;
-            }
+            apply_method(&mut config, args.method, &args.pipeline)?;
             println!("{}", config.to_toml_commented()?);
             Ok(0)
         }
@@ -80,4 +78,19 @@ pub fn build_config(cli: &Cli, p: &PipelineArgs) -> Result<Config> {
     }
     config.validate()?;
     Ok(config)
+}
+
+/// Sets the method from `--method` (`explicit`); `--model` is for the learned method, so without
+/// `--method` it selects `dfc`, and with another method it is an error.
+pub fn apply_method(config: &mut Config, explicit: Option<Method>, p: &PipelineArgs) -> Result<()> {
+    match (explicit, &p.model) {
+        (Some(m), Some(model)) if m != Method::Dfc => anyhow::bail!(
+            "--model {} is for --method dfc, not --method {m} (leave --method out, or give dfc)",
+            model.display()
+        ),
+        (Some(m), _) => config.solver.method = m,
+        (None, Some(_)) => config.solver.method = Method::Dfc,
+        (None, None) => {}
+    }
+    Ok(())
 }

@@ -22,9 +22,7 @@ fn stem(path: &Path) -> String {
 /// Runs the command.
 pub fn run(cli: &Cli, args: &MultiwayArgs) -> Result<u8> {
     let mut config = super::build_config(cli, &args.pipeline)?;
-    if let Some(m) = args.method {
-        config.solver.method = m;
-    }
+    super::apply_method(&mut config, args.method, &args.pipeline)?;
     let gt = args.gt.as_deref().map(read_sequence_tsv).transpose()?;
     let (paths, names): (Vec<PathBuf>, Vec<String>) = match (&gt, args.clouds.is_empty()) {
         (Some(seq), true) => {

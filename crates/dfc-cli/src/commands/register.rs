@@ -35,9 +35,7 @@ pub fn read_gt(path: &Path) -> Result<Transform> {
 /// Runs the command.
 pub fn run(cli: &Cli, args: &RegisterArgs) -> Result<u8> {
     let mut config = super::build_config(cli, &args.pipeline)?;
-    if let Some(m) = args.method {
-        config.solver.method = m;
-    }
+    super::apply_method(&mut config, args.method, &args.pipeline)?;
     let gt = args.gt.as_deref().map(read_gt).transpose()?;
     let registrar = Registrar::new(config)?;
     let t = Instant::now();

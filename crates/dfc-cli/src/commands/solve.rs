@@ -21,9 +21,7 @@ pub fn run(cli: &Cli, args: &SolveArgs) -> Result<u8> {
         onnxruntime: None,
     };
     let mut config = super::build_config(cli, &pipeline)?;
-    if let Some(m) = args.method {
-        config.solver.method = m;
-    }
+    super::apply_method(&mut config, args.method, &pipeline)?;
     let gt = args.gt.as_deref().map(super::register::read_gt).transpose()?;
     let registrar = Registrar::new(config)?;
     let t = Instant::now();

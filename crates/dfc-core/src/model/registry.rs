@@ -112,14 +112,18 @@ impl Network {
     /// Resolves the library (and checks an explicit model file exists); loads nothing yet.
     ///
     /// # Errors
-    /// [`Error::Runtime`] if the library cannot be found; [`Error::Io`] for a missing explicit model.
+    /// [`Error::Io`] for a missing explicit model, [`Error::Model`] for a folder given as one;
+    /// [`Error::Runtime`] if the library cannot be found.
     pub fn new(config: &ModelConfig) -> Result<Self> {
-        let library = find_onnxruntime(config.onnxruntime_path.as_deref())?;
-        if let Some(p) = &config.path
-            && !p.is_file()
-        {
-            return Err(Error::io(p, std::io::Error::from(std::io::ErrorKind::NotFound)));
+        if let Some(p) = &config.path {
+            if p.is_dir() {
+                return Err(Error::model(p, "is a folder; expected an ONNX model file (.onnx)"));
+            }
+            if !p.is_file() {
+                return Err(Error::io(p, std::io::Error::from(std::io::ErrorKind::NotFound)));
+            }
         }
+        let library = find_onnxruntime(config.onnxruntime_path.as_deref())?;
         let threads = if config.threads == 0 { rayon::current_num_threads() } else { config.threads };
         Ok(Self { library, explicit: config.path.clone(), threads })
     }
