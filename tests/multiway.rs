@@ -73,3 +73,25 @@ fn poses_do_not_depend_on_the_thread_count() {
     };
     assert_eq!(run(1), run(2));
 }
+
+/// Issue 14, item 1: the same sequence in survey coordinates (doubles, 5000 km from zero) gives
+/// the same trajectory, in the fragments' own coordinates.
+#[test]
+fn survey_coordinates_give_the_same_trajectory() {
+    let (clouds, names, truth) = sequence();
+    let by = [500_000.0, 5_000_000.0, 100.0];
+    let far: Vec<PointCloud> = clouds
+        .iter()
+        .map(|c| {
+            let p: Vec<[f64; 3]> =
+                c.points.iter().map(|p| [0, 1, 2].map(|k| f64::from(p[k]) + by[k])).collect();
+            PointCloud::from_f64(&p, None)
+        })
+        .collect();
+    let m = dfc_core::multiway::register_multiway(&registrar(), &far, &names, &|_, _| {}).unwrap();
+    assert!(m.registered.iter().all(|&ok| ok));
+    // Poses of moved coordinates: back about `by`, they are the near-zero ones.
+    let local: Vec<Transform> = m.world_from_fragment.iter().map(|w| w.relative_to(by)).collect();
+    let e = trajectory_error(&local, &truth).unwrap();
+    assert!(e.ate_m < 0.025 && e.rotation_rmse_deg < 2.0, "{e:?}");
+}

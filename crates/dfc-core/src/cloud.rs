@@ -6,19 +6,66 @@ use crate::error::{Error, Result};
 pub type Point = [f32; 3];
 
 /// A point cloud: positions and, optionally, unit normals of the same length.
+///
+/// Positions are f32 relative to `origin_m` (f64): the point's coordinates in the cloud's own
+/// frame are `origin_m + points[i]`. The origin is zero unless the cloud was read from f64
+/// coordinates far from zero (survey or map coordinates, see [`PointCloud::from_f64`]), where f32
+/// alone would lose the centimetres (0.5 m steps at a northing of 5,000,000 m).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct PointCloud {
-    /// Point positions in metres.
+    /// Point positions in metres, relative to `origin_m`.
     pub points: Vec<Point>,
     /// Unit normals, one per point, if known.
     pub normals: Option<Vec<Point>>,
+    /// Where the positions are measured from, metres, in the cloud's frame.
+    pub origin_m: [f64; 3],
 }
 
+/// Coordinates beyond this many metres from zero are stored relative to an origin (f32 spacing
+/// there: 61 micrometres, and growing with the distance).
+pub const FAR_FROM_ZERO_M: f64 = 1000.0;
+
 impl PointCloud {
-    /// A cloud from positions only.
+    /// A cloud from positions only (origin zero).
     #[must_use]
     pub fn new(points: Vec<Point>) -> Self {
-        Self { points, normals: None }
+        Self { points, normals: None, origin_m: [0.0; 3] }
+    }
+
+    /// A cloud from f64 positions: when the first point lies farther than [`FAR_FROM_ZERO_M`]
+    /// from zero on some axis, the positions are stored relative to that point rounded to whole
+    /// metres (so a cloud spanning 10 km keeps millimetres), else as they are.
+    #[must_use]
+    pub fn from_f64(points: &[[f64; 3]], normals: Option<Vec<Point>>) -> Self {
+        let origin_m = points
+            .first()
+            .filter(|p| p.iter().any(|c| c.abs() > FAR_FROM_ZERO_M && c.is_finite()))
+            .map_or([0.0; 3], |p| p.map(f64::round));
+        let points = points
+            .iter()
+            .map(|p| [(p[0] - origin_m[0]) as f32, (p[1] - origin_m[1]) as f32, (p[2] - origin_m[2]) as f32])
+            .collect();
+        Self { points, normals, origin_m }
+    }
+
+    /// The same cloud with its positions relative to `origin_m` instead (f64 arithmetic, then
+    /// f32): what registration uses to bring two far-away clouds near zero together.
+    #[must_use]
+    pub fn relative_to(&self, origin_m: [f64; 3]) -> Self {
+        let d =
+            [self.origin_m[0] - origin_m[0], self.origin_m[1] - origin_m[1], self.origin_m[2] - origin_m[2]];
+        let points = self
+            .points
+            .iter()
+            .map(|p| {
+                [
+                    (f64::from(p[0]) + d[0]) as f32,
+                    (f64::from(p[1]) + d[1]) as f32,
+                    (f64::from(p[2]) + d[2]) as f32,
+                ]
+            })
+            .collect();
+        Self { points, normals: self.normals.clone(), origin_m }
     }
 
     /// Number of points.

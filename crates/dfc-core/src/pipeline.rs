@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use crate::cloud::{Correspondences, PointCloud};
+use crate::cloud::{Correspondences, FAR_FROM_ZERO_M, PointCloud};
 use crate::config::{Config, LocalSets, Method};
 use crate::error::{Error, Result};
 use crate::features::{Fpfh, compute_fpfh};
@@ -102,12 +102,30 @@ pub struct Registration {
     /// Whether the second-order solver searched a second time, wider, because its first answer
     /// was not clearly trusted (`solver.sc2.wide_search`; the answer is the wide search's).
     pub wide_search: bool,
+    /// The origin of the working frame, metres: the correspondences' (and the downsampled
+    /// clouds') coordinates are relative to it. Zero unless the clouds lie farther than
+    /// [`crate::cloud::FAR_FROM_ZERO_M`] from zero; `target_from_source` is always in the
+    /// clouds' own coordinates.
+    pub origin_m: [f64; 3],
     /// Per correspondence: inlier under the solver's transform.
     pub inlier_mask: Vec<bool>,
     /// The correspondences themselves.
     pub correspondences: Correspondences,
     /// Wall time per stage.
     pub timings: Timings,
+}
+
+impl Registration {
+    /// `RE` and `TE` against a known `target_from_source`, the translation measured in the working
+    /// frame (about `origin_m`): far from zero, the clouds' own frame would turn every hundredth of a
+    /// degree into metres of `TE`. The same as [`crate::metrics::pose_error`] when `origin_m` is zero.
+    #[must_use]
+    pub fn error_against(&self, truth: &Transform) -> crate::metrics::PoseError {
+        crate::metrics::pose_error(
+            &self.target_from_source.relative_to(self.origin_m),
+            &truth.relative_to(self.origin_m),
+        )
+    }
 }
 
 impl Serialize for Registration {
@@ -292,6 +310,15 @@ impl Registrar {
     /// As [`Self::register`].
     pub fn correspondences(&self, source: &PointCloud, target: &PointCloud) -> Result<Prepared> {
         let t0 = Instant::now();
+        // Far from zero, both clouds move (in f64) to a working frame near zero first.
+        let origin = working_origin(target, &[source, target]);
+        let moved;
+        let (source, target) = if origin == source.origin_m && origin == target.origin_m {
+            (source, target)
+        } else {
+            moved = (source.relative_to(origin), target.relative_to(origin));
+            (&moved.0, &moved.1)
+        };
         let (voxel, voxel_auto) = self.voxel_size(source, target)?;
         let (src, tgt) =
             rayon::join(|| self.describe(source, voxel, "source"), || self.describe(target, voxel, "target"));
@@ -499,6 +526,9 @@ impl Registrar {
         }
         timings.refine_ms = ms(t);
         let overlap_inlier_ratio = overlap_inlier_ratio(&corr, ti, &final_t, tau);
+        // Back from the working frame to the clouds' own coordinates.
+        let origin_m = tgt.origin_m;
+        let in_clouds_frame = |t: Transform| if origin_m == [0.0; 3] { t } else { t.from_relative(origin_m) };
 
         let wide_search = outcome.wide_search;
         let (num_inliers, inlier_mask, num_hypotheses, runner_up_inliers) =
@@ -507,7 +537,7 @@ impl Registrar {
             });
         timings.total_ms += ms(t0);
         Ok(Registration {
-            target_from_source: final_t,
+            target_from_source: in_clouds_frame(final_t),
             verified: outcome.verified,
             reason: outcome.reason,
             fitness,
@@ -522,7 +552,8 @@ impl Registrar {
             method: cfg.solver.method,
             num_source_points: src.len(),
             num_target_points: tgt.len(),
-            solver_target_from_source: solver_t,
+            solver_target_from_source: in_clouds_frame(solver_t),
+            origin_m,
             icp_iterations,
             num_hypotheses,
             runner_up_inliers,
@@ -584,6 +615,7 @@ impl Registrar {
             num_hypotheses,
             runner_up_inliers,
             wide_search,
+            origin_m: [0.0; 3],
             inlier_mask,
             correspondences: corr,
             timings: Timings {
@@ -743,4 +775,23 @@ fn overlap(points: &[crate::cloud::Point], index: &PointIndex, t: &Transform, ta
     }
     let sse: f64 = d.iter().map(|&x| f64::from(x)).sum();
     (d.len() as f64 / points.len() as f64, (sse / d.len() as f64).sqrt())
+}
+
+/// The origin of the working frame of [`Registrar::register`] (and of multiway registration):
+/// zero for clouds near zero (nothing moves, the common case), else the `reference` cloud's
+/// centroid rounded to whole metres, so that the clouds are near zero in f32 (f32 spacing at
+/// 5 km: 0.5 mm, at 5000 km: 0.5 m).
+pub(crate) fn working_origin(reference: &PointCloud, clouds: &[&PointCloud]) -> [f64; 3] {
+    let zero = [0.0; 3];
+    if reference.points.is_empty() {
+        return zero; // refused later, with its own message
+    }
+    let c = crate::geometry::normals::centroid(&reference.points);
+    let o = reference.origin_m;
+    let w = [o[0] + c[0], o[1] + c[1], o[2] + c[2]];
+    if clouds.iter().all(|c| c.origin_m == zero) && w.iter().all(|v| v.abs() <= FAR_FROM_ZERO_M) {
+        zero
+    } else {
+        w.map(|v| v.round() + 0.0) // + 0.0: no -0 in the report
+    }
 }

@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 use crate::cloud::Correspondences;
 use crate::config::Method;
 use crate::geometry::Transform;
-use crate::metrics::{pose_error, supported_correspondences};
+use crate::metrics::supported_correspondences;
 use crate::multiway::{EdgeStatus, Multiway, MultiwayTimings};
 use crate::pipeline::{Registration, Timings};
 
@@ -42,7 +42,9 @@ fn finite(v: f64) -> Option<f64> {
 ///   the inlier threshold under the solver's transform; `inlier_ratio`: their ratio;
 ///   `runner_up_inliers`: the most correspondences another hypothesis explains outside the
 ///   winner's inliers (0 for RANSAC); `num_hypotheses`: hypotheses the solver scored;
-///   `wide_search`: whether `sc2` searched a second time, wider (the answer is that search's).
+///   `wide_search`: whether `sc2` searched a second time, wider (the answer is that search's);
+///   `origin_m`: the working frame's origin, the correspondences being relative to it (zero
+///   unless the clouds lie farther than 1 km from zero).
 /// - `fitness`: fraction of the downsampled source points within the inlier threshold of the
 ///   target after alignment; `rmse_m`: their RMS distance; `overlap_inlier_ratio`: of the
 ///   correspondences whose source point lands within the threshold of the target cloud, the
@@ -79,6 +81,9 @@ pub struct RegistrationReport {
     pub num_hypotheses: usize,
     /// Whether the second-order solver searched a second time, wider (its answer is reported).
     pub wide_search: bool,
+    /// The working frame's origin, metres: the correspondences are relative to it (zero unless
+    /// the clouds lie far from zero).
+    pub origin_m: [f64; 3],
     /// Fraction of the downsampled source points within the inlier threshold of the target
     /// after alignment (`None` without clouds).
     pub fitness: Option<f64>,
@@ -186,6 +191,7 @@ impl RegistrationReport {
             runner_up_inliers: r.runner_up_inliers,
             num_hypotheses: r.num_hypotheses,
             wide_search: r.wide_search,
+            origin_m: r.origin_m,
             fitness: finite(r.fitness),
             rmse_m: finite(r.rmse_m),
             overlap_inlier_ratio: finite(r.overlap_inlier_ratio),
@@ -226,6 +232,7 @@ impl RegistrationReport {
             num_hypotheses: self.num_hypotheses,
             runner_up_inliers: self.runner_up_inliers,
             wide_search: self.wide_search,
+            origin_m: self.origin_m,
             inlier_mask,
             correspondences,
             timings: self.timings_ms.to_timings(),
@@ -240,7 +247,8 @@ impl RegistrationReport {
 pub struct GroundTruthReport {
     /// Rotation error, degrees: `acos((trace(R_est^T R_gt) - 1) / 2)`.
     pub re_deg: f64,
-    /// Translation error, metres: `|t_est - t_gt|`.
+    /// Translation error, metres: `|t_est - t_gt|` (in the working frame, see
+    /// [`Registration::error_against`]).
     pub te_m: f64,
     /// Correspondences within the inlier threshold under the known transform.
     pub num_inliers: usize,
@@ -250,11 +258,16 @@ impl GroundTruthReport {
     /// `r` against the known `target_from_source`.
     #[must_use]
     pub fn new(r: &Registration, truth: &Transform) -> Self {
-        let e = pose_error(&r.target_from_source, truth);
+        let e = r.error_against(truth);
         Self {
             re_deg: e.rotation_deg,
             te_m: e.translation_m,
-            num_inliers: supported_correspondences(&r.correspondences, truth, r.inlier_threshold_m),
+            // The correspondences are in the working frame.
+            num_inliers: supported_correspondences(
+                &r.correspondences,
+                &truth.relative_to(r.origin_m),
+                r.inlier_threshold_m,
+            ),
         }
     }
 }

@@ -183,6 +183,48 @@ pub fn points_arg(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<Point>> {
     Ok(m.data.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
 }
 
+/// A cloud from an (N, 3) float array-like (as [`points_arg`]). Float64 coordinates far from zero
+/// (survey or map coordinates) are kept in f64 relative to an origin
+/// ([`dfc_core::PointCloud::from_f64`]), so that the centimetres survive.
+///
+/// # Errors
+/// As [`float_matrix`].
+pub fn cloud_arg(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<dfc_core::PointCloud> {
+    let points = points_arg(obj, name)?;
+    let far = points
+        .first()
+        .is_some_and(|p| p.iter().any(|c| f64::from(c.abs()) > dfc_core::cloud::FAR_FROM_ZERO_M));
+    if !far {
+        return Ok(dfc_core::PointCloud::new(points));
+    }
+    // Read again as float64: the array itself, or its `points` (an Open3D cloud).
+    let np = obj.py().import("numpy")?;
+    let f64_of = |o: &Bound<'_, PyAny>| -> Option<Vec<[f64; 3]>> {
+        let a = np.call_method1("asarray", (o, np.getattr("float64").ok()?)).ok()?;
+        let a = a.extract::<PyReadonlyArray2<'_, f64>>().ok()?;
+        let a = a.as_array();
+        (a.ncols() == 3 && a.nrows() == points.len())
+            .then(|| a.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect())
+    };
+    let exact = f64_of(obj).or_else(|| obj.getattr("points").ok().and_then(|p| f64_of(&p)));
+    Ok(exact.map_or_else(|| dfc_core::PointCloud::new(points), |e| dfc_core::PointCloud::from_f64(&e, None)))
+}
+
+/// A cloud's points in its own coordinates: an (N, 3) float32 array, or float64 (the origin added
+/// back) for a cloud stored relative to a non-zero origin (coordinates far from zero).
+///
+/// # Errors
+/// Only if numpy fails to allocate.
+pub fn cloud_out<'py>(py: Python<'py>, cloud: &dfc_core::PointCloud) -> PyResult<Bound<'py, PyAny>> {
+    if cloud.origin_m == [0.0; 3] {
+        return Ok(points_out(py, &cloud.points)?.into_any());
+    }
+    let o = cloud.origin_m;
+    let world: Vec<f64> =
+        cloud.points.iter().flat_map(|p| [0, 1, 2].map(|k| f64::from(p[k]) + o[k])).collect();
+    Ok(PyArray1::from_vec(py, world).reshape([cloud.points.len(), 3])?.into_any())
+}
+
 /// Points as an (N, 3) float32 array.
 ///
 /// # Errors

@@ -32,12 +32,11 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use dfc_core::{Config, Correspondences, PointCloud, Registrar, Registration};
-use numpy::PyArray2;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
 use crate::config::{PyConfig, apply_model, build_config, with_python_onnxruntime};
-use crate::convert::{points_arg, points_out, positive, thread_count};
+use crate::convert::{cloud_arg, cloud_out, points_arg, positive, thread_count};
 use crate::error::{Context, DfcError, ModelError, OnnxRuntimeError, to_py};
 use crate::multiway::{PyMultiway, register_multiway_clouds};
 use crate::registration::PyRegistration;
@@ -56,8 +55,8 @@ fn register_clouds(
     target: &Bound<'_, PyAny>,
     threads: Option<usize>,
 ) -> PyResult<PyRegistration> {
-    let source = PointCloud::new(points_arg(source, "source")?);
-    let target = PointCloud::new(points_arg(target, "target")?);
+    let source = cloud_arg(source, "source")?;
+    let target = cloud_arg(target, "target")?;
     let r = pool::run(py, threads, || registrar.register(&source, &target))?
         .map_err(|e| to_py(e, Context::Data))?;
     Ok(PyRegistration { inner: r })
@@ -247,10 +246,11 @@ fn register_multiway(
     register_multiway_clouds(py, &registrar, clouds, names)
 }
 
-/// Reads a PLY file (ascii or binary; float or double x/y/z) as an (N, 3) float32 array.
-/// Raises OSError for a file that cannot be read or is not a valid point cloud.
+/// Reads a PLY file (ascii or binary; float or double x/y/z) as an (N, 3) float32 array (float64
+/// for coordinates farther than 1 km from zero, which float32 would round). Raises OSError for a
+/// file that cannot be read or is not a valid point cloud.
 #[pyfunction]
-fn read_ply(py: Python<'_>, path: PathBuf) -> PyResult<Bound<'_, PyArray2<f32>>> {
+fn read_ply(py: Python<'_>, path: PathBuf) -> PyResult<Bound<'_, PyAny>> {
     let cloud = pool::run(py, None, || -> dfc_core::Result<PointCloud> {
         let bytes = std::fs::read(&path).map_err(|e| dfc_core::Error::io(&path, e))?;
         let cloud = dfc_core::io::ply::parse_ply(&bytes, &path)?;
@@ -258,16 +258,17 @@ fn read_ply(py: Python<'_>, path: PathBuf) -> PyResult<Bound<'_, PyArray2<f32>>>
         Ok(cloud)
     })?
     .map_err(|e| to_py(e, Context::File))?;
-    points_out(py, &cloud.points)
+    cloud_out(py, &cloud)
 }
 
 /// Reads a point cloud (PLY, PCD, XYZ/TXT or NPY, chosen by the extension) as an (N, 3) float32
-/// array. Raises OSError for a file that cannot be read or is not a valid point cloud.
+/// array (float64 for coordinates farther than 1 km from zero, which float32 would round). Raises
+/// OSError for a file that cannot be read or is not a valid point cloud.
 #[pyfunction]
-fn read_cloud(py: Python<'_>, path: PathBuf) -> PyResult<Bound<'_, PyArray2<f32>>> {
+fn read_cloud(py: Python<'_>, path: PathBuf) -> PyResult<Bound<'_, PyAny>> {
     let cloud =
         pool::run(py, None, || dfc_core::io::read_cloud(&path))?.map_err(|e| to_py(e, Context::File))?;
-    points_out(py, &cloud.points)
+    cloud_out(py, &cloud)
 }
 
 /// Writes points ((N, 3) floats; optionally `normals` of the same shape) as a binary PLY file.
@@ -279,18 +280,18 @@ fn write_ply(
     points: &Bound<'_, PyAny>,
     normals: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<()> {
-    let points = points_arg(points, "points")?;
+    let cloud = cloud_arg(points, "points")?;
     let normals = normals.filter(|n| !n.is_none()).map(|n| points_arg(n, "normals")).transpose()?;
     if let Some(n) = &normals
-        && n.len() != points.len()
+        && n.len() != cloud.points.len()
     {
         return Err(PyValueError::new_err(format!(
             "`normals` must have one row per point: {} normals for {} points",
             n.len(),
-            points.len()
+            cloud.points.len()
         )));
     }
-    let cloud = PointCloud { points, normals };
+    let cloud = PointCloud { normals, ..cloud };
     pool::run(py, None, || dfc_core::io::write_ply(&path, &cloud))?.map_err(|e| to_py(e, Context::File))
 }
 

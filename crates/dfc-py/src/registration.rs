@@ -243,6 +243,15 @@ impl PyRegistration {
         self.inner.wide_search
     }
 
+    /// The working frame's origin (x, y, z), metres: `correspondences` are relative to it. Zero
+    /// unless the clouds lie farther than 1 km from zero; `target_from_source` is always in the
+    /// clouds' own coordinates.
+    #[getter]
+    fn origin_m(&self) -> (f64, f64, f64) {
+        let o = self.inner.origin_m;
+        (o[0], o[1], o[2])
+    }
+
     /// Per correspondence: whether it is an inlier under the solver's transform, bool (M,).
     #[getter]
     fn inlier_mask<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {

@@ -211,3 +211,33 @@ def test_threads_sizes_the_worker_pool(source, target):
 def test_bad_threads_or_inlier_threshold(source, target, kwargs, expect):
     with pytest.raises(ValueError, match=expect):
         dfc.register(source, target, **kwargs)
+
+
+def test_survey_coordinates_in_float64_register_as_near_zero(source, target, gt):
+    # The demo pair moved to UTM-like coordinates (float64, as survey tools and Open3D hold them).
+    by = np.array([500_000.0, 5_000_000.0, 100.0])
+    near = dfc.register(source, target, preset="indoor")
+    far = dfc.register(source.astype(np.float64) + by, target.astype(np.float64) + by, preset="indoor")
+    assert near.origin_m == (0.0, 0.0, 0.0) and far.verified
+    assert all(abs(o - b) < 10.0 for o, b in zip(far.origin_m, by))
+    # The same motion, in the moved frame: rotation equal, and every point where the truth puts it.
+    shift = np.eye(4)
+    shift[:3, 3] = by
+    truth_far = shift @ gt @ np.linalg.inv(shift)
+    pts = source.astype(np.float64) + by
+    moved = pts @ far.target_from_source[:3, :3].T + far.target_from_source[:3, 3]
+    want = pts @ truth_far[:3, :3].T + truth_far[:3, 3]
+    assert np.linalg.norm(moved - want, axis=1).max() < 0.05
+    assert far.to_dict()["origin_m"] == list(far.origin_m)
+
+
+def test_survey_coordinates_survive_write_and_read(tmp_path, source):
+    far = source.astype(np.float64) + np.array([500_000.25, 5_000_000.5, 100.125])
+    path = tmp_path / "far.ply"
+    dfc.write_ply(path, far)
+    back = dfc.read_ply(path)
+    assert back.dtype == np.float64
+    np.testing.assert_allclose(back, far, rtol=0, atol=1e-4)
+    # Near zero, float32 as before.
+    dfc.write_ply(tmp_path / "near.ply", source)
+    assert dfc.read_ply(tmp_path / "near.ply").dtype == np.float32

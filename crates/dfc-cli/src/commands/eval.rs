@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use dfc_core::io::manifest::{PairSpec, read_manifest};
-use dfc_core::metrics::{PoseError, pose_error, summarize};
+use dfc_core::metrics::{PoseError, summarize};
 use dfc_core::report::{GroundTruthReport, RegistrationReport, SCHEMA_VERSION};
 use dfc_core::{PointCloud, Registrar};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -137,7 +137,7 @@ pub fn run(cli: &Cli, args: &EvalArgs) -> Result<u8> {
             let r = Registrar::new(config)?
                 .register(&source, &target)
                 .with_context(|| format!("pair {}", p.name))?;
-            let e = pose_error(&r.target_from_source, &p.target_from_source);
+            let e = r.error_against(&p.target_from_source);
             // With how many of the correspondences the ground truth supports: the front end's quality.
             let gt = GroundTruthReport::new(&r, &p.target_from_source);
             let success = e.success(p.re_max_deg, p.te_max_m);

@@ -89,14 +89,17 @@ pub fn run(cli: &Cli, args: &MultiwayArgs) -> Result<u8> {
             .with_context(|| format!("cannot write the poses to {}", out.display()))?;
     }
     if let Some(out) = &args.map_out {
-        let points: Vec<_> = clouds
+        // In f64 from each fragment's own coordinates (far from zero, f32 alone would lose them).
+        let points: Vec<[f64; 3]> = clouds
             .iter()
             .zip(&m.world_from_fragment)
             .zip(&m.registered)
             .filter(|(_, ok)| **ok)
-            .flat_map(|((c, t), _)| c.points.iter().map(|p| t.apply(*p)))
+            .flat_map(|((c, t), _)| {
+                c.points.iter().map(move |p| t.apply_f64([0, 1, 2].map(|k| f64::from(p[k]) + c.origin_m[k])))
+            })
             .collect();
-        let map = dfc_core::geometry::voxel_down(&PointCloud::new(points), m.voxel_size_m)?;
+        let map = dfc_core::geometry::voxel_down(&PointCloud::from_f64(&points, None), m.voxel_size_m)?;
         dfc_core::io::write_ply(out, &map)?;
     }
 

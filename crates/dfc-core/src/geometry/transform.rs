@@ -60,6 +60,27 @@ impl Transform {
         m
     }
 
+    /// The same motion for coordinates measured from `origin_m` (`p' = p - origin_m`):
+    /// `Tr(-o) * self * Tr(o)`, the same rotation and the translation `t + R o - o`.
+    #[must_use]
+    pub fn relative_to(&self, origin_m: [f64; 3]) -> Self {
+        self.shifted(origin_m.map(|v| -v))
+    }
+
+    /// The inverse of [`Self::relative_to`]: a motion of coordinates measured from `origin_m`,
+    /// for the coordinates themselves (`Tr(o) * self * Tr(-o)`).
+    #[must_use]
+    pub fn from_relative(&self, origin_m: [f64; 3]) -> Self {
+        self.shifted(origin_m)
+    }
+
+    /// `Tr(o) * self * Tr(-o)`: translation `t + o - R o`.
+    fn shifted(&self, o: [f64; 3]) -> Self {
+        let r = self.rotation;
+        let ro = [0, 1, 2].map(|i| r[i][0] * o[0] + r[i][1] * o[1] + r[i][2] * o[2]);
+        Self { rotation: r, translation: [0, 1, 2].map(|i| self.translation[i] + o[i] - ro[i]) }
+    }
+
     /// The inverse transform (`b_from_a` for `a_from_b`).
     #[must_use]
     pub fn inverse(&self) -> Self {

@@ -123,7 +123,7 @@ pub fn voxel_down(cloud: &PointCloud, voxel_size_m: f64) -> Result<PointCloud> {
             })
             .collect()
     });
-    Ok(PointCloud { points, normals })
+    Ok(PointCloud { points, normals, origin_m: cloud.origin_m })
 }
 
 /// Number of occupied voxels of edge `voxel_size_m`, without building the cloud.

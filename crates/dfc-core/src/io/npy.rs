@@ -19,8 +19,9 @@ const MAGIC: &[u8] = b"\x93NUMPY";
 /// truncated or malformed, the dtype or shape is not one of the above (the message names what
 /// was found), or the data is shorter than the shape requires.
 pub fn parse_npy(bytes: &[u8], path: &Path) -> Result<PointCloud> {
-    let (_, data) = parse_npy_matrix(bytes, path, 3)?;
-    Ok(PointCloud::new(data.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()))
+    let (_, data) = parse_npy_values(bytes, path, 3)?;
+    let points: Vec<[f64; 3]> = data.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+    Ok(PointCloud::from_f64(&points, None))
 }
 
 /// Parses an NPY file holding an `(N, cols)` float array; returns `N` and the values row-major as
@@ -29,6 +30,12 @@ pub fn parse_npy(bytes: &[u8], path: &Path) -> Result<PointCloud> {
 /// # Errors
 /// As [`parse_npy`], with `cols` in place of 3.
 pub fn parse_npy_matrix(bytes: &[u8], path: &Path, cols: usize) -> Result<(usize, Vec<f32>)> {
+    let (n, values) = parse_npy_values(bytes, path, cols)?;
+    Ok((n, values.into_iter().map(|v| v as f32).collect()))
+}
+
+/// [`parse_npy_matrix`] with the values as f64 (exact for both dtypes).
+fn parse_npy_values(bytes: &[u8], path: &Path, cols: usize) -> Result<(usize, Vec<f64>)> {
     let fmt = |message: String| Error::format(path, message);
     if !bytes.starts_with(MAGIC) {
         return Err(fmt("not an NPY file: missing the `\\x93NUMPY` magic string".into()));
@@ -98,7 +105,8 @@ pub fn parse_npy_matrix(bytes: &[u8], path: &Path, cols: usize) -> Result<(usize
         for j in 0..cols {
             let index = if fortran { j * n + i } else { i * cols + j };
             values.push(
-                ty.read_f32_at(data, index * item, big_endian)
+                data.get(index * item..)
+                    .and_then(|b| ty.read(b, big_endian))
                     .ok_or_else(|| fmt(format!("NPY data ends inside row {i}")))?,
             );
         }

@@ -243,17 +243,18 @@ fn read_binary(
     let data = body.get(..count * stride).unwrap_or_default();
     let mut points = Vec::with_capacity(count);
     for (i, rec) in data.chunks_exact(stride).enumerate() {
-        let mut p = [0f32; 3];
+        let mut p = [0f64; 3];
         for (c, &(ty, off)) in p.iter_mut().zip(&plan) {
-            *c = ty
-                .read_f32_at(rec, off, false)
+            *c = rec
+                .get(off..)
+                .and_then(|b| ty.read(b, false))
                 .ok_or_else(|| Error::format(path, format!("PCD body ends after {i} of {count} points")))?;
         }
         if !p.iter().any(|c| c.is_nan()) {
             points.push(p);
         }
     }
-    Ok(PointCloud::new(points))
+    Ok(PointCloud::from_f64(&points, None))
 }
 
 fn read_ascii(
@@ -293,7 +294,7 @@ fn read_ascii(
                 format!("PCD line {line_no}: {} values, expected {tokens_per_point}", words.len()),
             ));
         }
-        let mut p = [0f32; 3];
+        let mut p = [0f64; 3];
         for ((c, &col), name) in p.iter_mut().zip(&cols).zip(["x", "y", "z"]) {
             let w = words.get(col).copied().unwrap_or_default();
             *c = std::str::from_utf8(w).ok().and_then(|s| s.parse().ok()).ok_or_else(|| {
@@ -314,7 +315,7 @@ fn read_ascii(
     if read < count {
         return Err(Error::format(path, format!("PCD body ends after {read} of {count} points")));
     }
-    Ok(PointCloud::new(points))
+    Ok(PointCloud::from_f64(&points, None))
 }
 
 #[cfg(test)]

@@ -73,17 +73,6 @@ impl Scalar {
         })
     }
 
-    /// Decodes the value at byte `offset` of `b` as an `f32` (`None` if out of bounds).
-    #[inline]
-    pub(super) fn read_f32_at(self, b: &[u8], offset: usize, big_endian: bool) -> Option<f32> {
-        let b = b.get(offset..)?;
-        if self == Self::F32 {
-            // Direct path: no detour through f64 for the common case.
-            return Some(read_as!(f32, b, big_endian));
-        }
-        Some(self.read(b, big_endian)? as f32)
-    }
-
     const fn from_ply(t: &ScalarType) -> Self {
         match t {
             ScalarType::Char => Self::I8,
@@ -333,14 +322,13 @@ fn truncated(done: usize, count: usize, path: &Path) -> Error {
 }
 
 /// Splits the decoded vertex values into points and (if six per vertex) normals.
-fn assemble(values: &[[f32; 6]], with_normals: bool) -> PointCloud {
-    if with_normals {
-        let points = values.iter().map(|v| [v[0], v[1], v[2]]).collect();
-        let normals = values.iter().map(|v| [v[3], v[4], v[5]]).collect();
-        PointCloud { points, normals: Some(normals) }
-    } else {
-        PointCloud::new(values.iter().map(|v| [v[0], v[1], v[2]]).collect())
-    }
+/// A cloud from per-vertex values read as f64 (positions, then normals): positions far from zero
+/// keep their precision through [`PointCloud::from_f64`].
+fn assemble(values: &[[f64; 6]], with_normals: bool) -> PointCloud {
+    let points: Vec<[f64; 3]> = values.iter().map(|v| [v[0], v[1], v[2]]).collect();
+    let normals =
+        with_normals.then(|| values.iter().map(|v| [v[3] as f32, v[4] as f32, v[5] as f32]).collect());
+    PointCloud::from_f64(&points, normals)
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -448,13 +436,9 @@ fn read_binary(
         let data = body.get(..count * stride).unwrap_or_default();
         // Every read below is in bounds (offset + size <= stride == rec.len()); the `None`
         // branch only exists to avoid a panic path.
-        let read3 = |rec: &[u8], k: usize| -> Option<[f32; 3]> {
-            let mut v = [0f32; 3];
-            for (j, c) in v.iter_mut().enumerate() {
-                let (ty, off) = (*types.get(k + j)?, *offsets.get(k + j)?);
-                *c = ty.read_f32_at(rec, off, big_endian)?;
-            }
-            Some(v)
+        let read_f64 = |rec: &[u8], k: usize| -> Option<f64> {
+            let (ty, off) = (*types.get(k)?, *offsets.get(k)?);
+            ty.read(rec.get(off..)?, big_endian)
         };
         let mut points = Vec::with_capacity(count);
         let mut normals = Vec::with_capacity(if with_normals { count } else { 0 });
@@ -478,15 +462,18 @@ fn read_binary(
                     normals.push(f3(rec, normal_offsets).ok_or_else(|| truncated(i, count, path))?);
                 }
             }
-            return Ok(PointCloud { points, normals: with_normals.then_some(normals) });
+            return Ok(PointCloud { points, normals: with_normals.then_some(normals), origin_m: [0.0; 3] });
         }
+        // Other types (double coordinates among them): read as f64, kept precise far from zero.
+        let mut values = Vec::with_capacity(count);
         for (i, rec) in data.chunks_exact(stride).enumerate() {
-            points.push(read3(rec, 0).ok_or_else(|| truncated(i, count, path))?);
-            if with_normals {
-                normals.push(read3(rec, 3).ok_or_else(|| truncated(i, count, path))?);
+            let mut v = [0f64; 6];
+            for (k, slot) in v.iter_mut().enumerate().take(if with_normals { 6 } else { 3 }) {
+                *slot = read_f64(rec, k).ok_or_else(|| truncated(i, count, path))?;
             }
+            values.push(v);
         }
-        return Ok(PointCloud { points, normals: with_normals.then_some(normals) });
+        return Ok(assemble(&values, with_normals));
     }
 
     // Vertices with list properties: walk each one.
@@ -507,9 +494,12 @@ fn read_binary(
             }
         })
         .ok_or_else(|| truncated(i, count, path))?;
-        let mut v = [0f32; 6];
+        let mut v = [0f64; 6];
         for ((slot, &ty), &off) in v.iter_mut().zip(&types).zip(&offsets) {
-            *slot = ty.read_f32_at(rest, off, big_endian).ok_or_else(|| truncated(i, count, path))?;
+            *slot = rest
+                .get(off..)
+                .and_then(|b| ty.read(b, big_endian))
+                .ok_or_else(|| truncated(i, count, path))?;
         }
         values.push(v);
         rest = rest.get(len..).ok_or_else(|| truncated(i, count, path))?;
@@ -682,7 +672,7 @@ fn read_ascii(
     // A moderately short body is read up to where it ends, for an exact message.
     let mut values = Vec::with_capacity(count.min(at_most));
     for i in 0..count {
-        let mut v = [0f32; 6];
+        let mut v = [0f64; 6];
         let start = tokens.next_line().ok_or_else(|| truncated(i, count, path))?;
         for ((name, p), &slot) in vertex.props.iter().zip(&slot_of) {
             match p {
@@ -698,7 +688,7 @@ fn read_ascii(
                         )
                     };
                     if let Some(s) = v.get_mut(slot) {
-                        *s = parse_num::<f32>(tok).ok_or_else(bad)?;
+                        *s = parse_num::<f64>(tok).ok_or_else(bad)?;
                     } else {
                         parse_num::<f64>(tok).ok_or_else(bad)?;
                     }
@@ -722,8 +712,9 @@ fn read_ascii(
 // Writing
 // ---------------------------------------------------------------------------------------------
 
-/// Encodes a cloud as a binary little-endian PLY: `float x y z`, plus `float nx ny nz` if the
-/// cloud has normals.
+/// Encodes a cloud as a binary little-endian PLY: `float x y z` (`double`, with the origin added
+/// back, for a cloud stored relative to a non-zero origin), plus `float nx ny nz` if the cloud has
+/// normals.
 ///
 /// # Errors
 /// [`Error::InvalidInput`] if the cloud has normals but not one per point.
@@ -738,18 +729,33 @@ pub fn encode_ply(cloud: &PointCloud) -> Result<Vec<u8>> {
             cloud.points.len()
         )));
     }
+    // Positions relative to a non-zero origin are written as doubles, origin added back.
+    let far = cloud.origin_m != [0.0; 3];
+    let ty = if far { "double" } else { "float" };
     let mut header = format!(
         "ply\nformat binary_little_endian 1.0\ncomment written by dfc\nelement vertex {}\n\
-         property float x\nproperty float y\nproperty float z\n",
+         property {ty} x\nproperty {ty} y\nproperty {ty} z\n",
         cloud.points.len()
     );
     if normals.is_some() {
         header.push_str("property float nx\nproperty float ny\nproperty float nz\n");
     }
     header.push_str("end_header\n");
-    let per_vertex = if normals.is_some() { 24 } else { 12 };
+    let per_vertex = if far { 24 } else { 12 } + if normals.is_some() { 12 } else { 0 };
     let mut out = Vec::with_capacity(header.len() + per_vertex * cloud.points.len());
     out.extend_from_slice(header.as_bytes());
+    let o = cloud.origin_m;
+    let push_point = |out: &mut Vec<u8>, p: &Point| {
+        if far {
+            for (c, o) in p.iter().zip(o) {
+                out.extend_from_slice(&(f64::from(*c) + o).to_le_bytes());
+            }
+        } else {
+            for c in p {
+                out.extend_from_slice(&c.to_le_bytes());
+            }
+        }
+    };
     let push = |out: &mut Vec<u8>, p: &Point| {
         for c in p {
             out.extend_from_slice(&c.to_le_bytes());
@@ -758,13 +764,13 @@ pub fn encode_ply(cloud: &PointCloud) -> Result<Vec<u8>> {
     match normals {
         Some(n) => {
             for (p, q) in cloud.points.iter().zip(n) {
-                push(&mut out, p);
+                push_point(&mut out, p);
                 push(&mut out, q);
             }
         }
         None => {
             for p in &cloud.points {
-                push(&mut out, p);
+                push_point(&mut out, p);
             }
         }
     }
@@ -904,7 +910,10 @@ mod tests {
             b.extend_from_slice(&i.to_be_bytes());
         }
         let c = parse_ply(&b, p()).unwrap();
-        assert_eq!(c.points, vec![[1.25, -2.5, 3.0e10], [0.1, 0.2, 0.3]]);
+        // Doubles far from zero: kept relative to an origin (the first point in whole metres);
+        // across 3e10 m, f32 keeps the second point to f32's spacing there (2 km).
+        assert_eq!(c.origin_m, [1.0, -3.0, 3.0e10]);
+        assert_close(&world(&c), &[[1.25, -2.5, 3.0e10], [0.1, 0.2, 0.3]], 2048.0);
         assert!(c.normals.is_none());
     }
 
@@ -966,7 +975,19 @@ mod tests {
             b.extend_from_slice(&z.to_le_bytes());
         }
         let c = parse_ply(&b, p()).unwrap();
-        assert_eq!(c.points, vec![[-3.0, 1.5, 70000.0], [4.0, -0.5, -1.0]]);
+        assert_close(&world(&c), &[[-3.0, 1.5, 70000.0], [4.0, -0.5, -1.0]], 0.0);
+    }
+
+    /// The points in the cloud's own coordinates (origin added back).
+    fn world(c: &PointCloud) -> Vec<[f64; 3]> {
+        c.points.iter().map(|p| [0, 1, 2].map(|k| f64::from(p[k]) + c.origin_m[k])).collect()
+    }
+
+    fn assert_close(got: &[[f64; 3]], want: &[[f64; 3]], tolerance: f64) {
+        assert_eq!(got.len(), want.len());
+        for (g, w) in got.iter().zip(want) {
+            assert!((0..3).all(|k| (g[k] - w[k]).abs() <= tolerance), "{got:?} != {want:?}");
+        }
     }
 
     #[test]

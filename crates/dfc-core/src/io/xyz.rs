@@ -25,7 +25,7 @@ pub fn parse_xyz(bytes: &[u8], path: &Path) -> Result<PointCloud> {
         }
         let line_no = k + 1;
         let mut values = line.split(|&c| c.is_ascii_whitespace() || c == b',').filter(|w| !w.is_empty());
-        let mut p = [0f32; 3];
+        let mut p = [0f64; 3];
         for (i, c) in p.iter_mut().enumerate() {
             let Some(w) = values.next() else {
                 return Err(Error::format(
@@ -39,7 +39,7 @@ pub fn parse_xyz(bytes: &[u8], path: &Path) -> Result<PointCloud> {
         }
         points.push(p);
     }
-    Ok(PointCloud::new(points))
+    Ok(PointCloud::from_f64(&points, None))
 }
 
 #[cfg(test)]

@@ -402,8 +402,28 @@ pub fn register_multiway(
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Multiway> {
     let t0 = Instant::now();
+    // Far from zero, every fragment moves (in f64) to one working frame near zero first.
+    let origin = clouds
+        .first()
+        .map_or([0.0; 3], |first| crate::pipeline::working_origin(first, &clouds.iter().collect::<Vec<_>>()));
+    let moved: Vec<PointCloud>;
+    let clouds = if origin == [0.0; 3] {
+        clouds
+    } else {
+        // Near zero as far as the stages below know (origin zero): the poses come back here.
+        moved = clouds.iter().map(|c| PointCloud { origin_m: [0.0; 3], ..c.relative_to(origin) }).collect();
+        &moved
+    };
     let pairs = register_pairs(registrar, clouds, names, progress)?;
     let mut m = build_map(registrar, clouds, &pairs)?;
+    if origin != [0.0; 3] {
+        for w in &mut m.world_from_fragment {
+            *w = w.from_relative(origin);
+        }
+        for e in &mut m.edges {
+            e.target_from_source = e.target_from_source.from_relative(origin);
+        }
+    }
     m.timings.describe_ms = pairs.describe_ms;
     m.timings.pairwise_ms = pairs.pairwise_ms;
     m.timings.total_ms = ms(t0);
