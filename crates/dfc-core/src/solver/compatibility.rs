@@ -149,6 +149,7 @@ impl SoaCorrespondences {
     /// Only the upper triangle is evaluated (`c` is symmetric): blocks of rows run in parallel,
     /// each adding its rows' sums and its column contributions into a private vector, and the
     /// vectors are added in block order, so the result does not depend on the thread count.
+    /// Memory: `16 x threads x N` floats at most.
     #[must_use]
     pub fn degrees(&self, inv_sigma2: f32) -> Vec<f32> {
         self.degrees_at(simd::level(), inv_sigma2)
@@ -159,17 +160,23 @@ impl SoaCorrespondences {
         const ROWS: usize = 64;
         let n = self.len();
         let blocks = n.div_ceil(ROWS);
-        let partials: Vec<Vec<f32>> = (0..blocks)
-            .into_par_iter()
-            .map(|b| {
-                let rows = (b * ROWS)..((b + 1) * ROWS).min(n);
-                level.vectorised(|| self.degree_block(rows, inv_sigma2, level))
-            })
-            .collect();
+        // Blocks run in parallel a group at a time and are added in block order, so memory is
+        // `group x N` floats (not `N / 64 x N`: 62 GB at a million correspondences) and the sums
+        // are the same, bit for bit, whatever the group size or thread count.
+        let group = (16 * rayon::current_num_threads()).max(1);
         let mut out = vec![0.0f32; n];
-        for p in &partials {
-            for (o, v) in out.iter_mut().zip(p) {
-                *o += *v;
+        for first in (0..blocks).step_by(group) {
+            let partials: Vec<Vec<f32>> = (first..(first + group).min(blocks))
+                .into_par_iter()
+                .map(|b| {
+                    let rows = (b * ROWS)..((b + 1) * ROWS).min(n);
+                    level.vectorised(|| self.degree_block(rows, inv_sigma2, level))
+                })
+                .collect();
+            for p in &partials {
+                for (o, v) in out.iter_mut().zip(p) {
+                    *o += *v;
+                }
             }
         }
         out
