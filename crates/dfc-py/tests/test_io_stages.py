@@ -3,6 +3,8 @@ correspondences."""
 
 from __future__ import annotations
 
+import inspect
+
 import numpy as np
 import pytest
 
@@ -131,3 +133,15 @@ def test_too_few_correspondences_is_a_result_not_an_error():
     r = dfc.register_correspondences(np.zeros((2, 3)), np.ones((2, 3)), inlier_threshold_m=0.1)
     assert not r.verified and "at least 3" in (r.reason or "")
     np.testing.assert_array_equal(r.target_from_source, np.eye(4))
+
+
+def test_stage_defaults_are_the_pipeline_defaults():
+    # The per-stage functions default to what the whole pipeline uses (dfc-core's FeatureConfig).
+    f = dfc.Config().to_dict()["features"]
+    normals = inspect.signature(dfc.estimate_normals).parameters
+    fpfh = inspect.signature(dfc.fpfh).parameters
+    assert normals["max_neighbors"].default == f["normal_max_neighbors"]
+    assert fpfh["max_neighbors"].default == f["fpfh_max_neighbors"]
+    assert fpfh["normal_max_neighbors"].default == f["normal_max_neighbors"]
+    # Without normals, FPFH estimates them at 0.4 x its radius: the pipeline's 2 / 5 voxels.
+    assert f["normal_radius_voxels"] / f["fpfh_radius_voxels"] == pytest.approx(0.4)
