@@ -321,8 +321,10 @@ impl PyRegistration {
         Ok((ctor, PyTuple::new(py, [d])?))
     }
 
+    /// Equal results: the same report (timings aside: two runs never take the same time; NaN
+    /// fields, as `fitness` without clouds, compare equal), inlier mask and correspondences.
     fn __eq__(&self, other: &Bound<'_, PyAny>) -> bool {
-        other.cast::<Self>().is_ok_and(|o| o.get().inner == self.inner)
+        other.cast::<Self>().is_ok_and(|o| same_result(&o.get().inner, &self.inner))
     }
 
     fn __repr__(&self) -> String {
@@ -347,4 +349,14 @@ impl PyRegistration {
             r.timings.total_ms
         )
     }
+}
+
+/// Whether `a` and `b` are the same result, timings aside (see `Registration.__eq__`).
+fn same_result(a: &Registration, b: &Registration) -> bool {
+    let report = |r: &Registration| {
+        let mut rep = RegistrationReport::new(r, None);
+        rep.timings_ms = dfc_core::report::TimingsReport::default();
+        rep
+    };
+    report(a) == report(b) && a.inlier_mask == b.inlier_mask && a.correspondences == b.correspondences
 }

@@ -241,3 +241,14 @@ def test_survey_coordinates_survive_write_and_read(tmp_path, source):
     # Near zero, float32 as before.
     dfc.write_ply(tmp_path / "near.ply", source)
     assert dfc.read_ply(tmp_path / "near.ply").dtype == np.float32
+
+
+def test_equality_compares_results_not_timings(source, target, indoor):
+    again = dfc.register(source, target, preset="indoor")
+    assert again == indoor  # another run: other timings, the same result
+    other = dfc.register(source, target, preset="indoor", refine=False)
+    assert other != indoor
+    # Without clouds fitness is NaN; a result still equals itself and its twin.
+    a = dfc.register_correspondences(*indoor.correspondences, preset="indoor")
+    b = dfc.register_correspondences(*indoor.correspondences, preset="indoor")
+    assert a == a and a == b
