@@ -58,7 +58,9 @@ def registered(binary: str, manifest: str, methods: str) -> dict[tuple[str, str]
                 out = subprocess.run(cmd, capture_output=True, text=True, check=False)
                 if out.returncode not in (0, 1):
                     sys.exit(f"{' '.join(cmd)} failed ({out.returncode}): {out.stderr.strip()}")
-                poses[(row["name"], method)] = json.loads(out.stdout)["data"]["target_from_source"]
+                msg = json.loads(out.stdout)
+                # A {type, data} record; builds before the report schema printed the data alone.
+                poses[(row["name"], method)] = msg.get("data", msg)["target_from_source"]
     return poses
 
 
