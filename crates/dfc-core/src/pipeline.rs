@@ -361,9 +361,8 @@ impl Registrar {
     pub fn describe(&self, cloud: &PointCloud, voxel_size_m: f64, name: &str) -> Result<Described> {
         let cfg = &self.config;
         let voxel = voxel_size_m;
-        let t = Instant::now();
         cloud.validate(name)?;
-        let mut down = voxel_down(cloud, voxel)?;
+        let (down, index, mut timings) = self.downsample_with_normals(cloud, voxel)?;
         if down.len() < cfg.preprocess.min_points {
             return Err(Error::InvalidInput(format!(
                 "the {name} cloud has {} points after downsampling with a {voxel} m voxel; at least {} are needed (use a smaller voxel size)",
@@ -371,27 +370,42 @@ impl Registrar {
                 cfg.preprocess.min_points
             )));
         }
-        let mut timings = Timings { downsample_ms: ms(t), ..Timings::default() };
-
         let t = Instant::now();
-        let index = PointIndex::new(&down.points)?;
         let f = &cfg.features;
-        let normals = estimate_normals(
-            &down.points,
-            &index,
-            f.normal_radius_voxels * voxel,
-            f.normal_max_neighbors,
-            f.normal_orientation,
-        );
-        timings.normals_ms = ms(t);
-
-        let t = Instant::now();
+        let normals = down.normals.as_deref().unwrap_or_default();
         let features =
-            compute_fpfh(&down.points, &normals, &index, f.fpfh_radius_voxels * voxel, f.fpfh_max_neighbors);
-        down.normals = Some(normals);
+            compute_fpfh(&down.points, normals, &index, f.fpfh_radius_voxels * voxel, f.fpfh_max_neighbors);
         timings.features_ms = ms(t);
         timings.total_ms = timings.downsample_ms + timings.normals_ms + timings.features_ms;
         Ok(Described { cloud: down, index, features, voxel_size_m: voxel, timings })
+    }
+
+    /// The first two stages alone: `cloud` downsampled with voxel `voxel_size_m`, a k-d tree
+    /// over it and its normals (in the returned cloud), with their times. What ICP needs (the
+    /// refinement of multiway registration runs it at a finer voxel).
+    ///
+    /// # Errors
+    /// [`Error::InvalidInput`] for a voxel the grid cannot hold, or an empty cloud.
+    pub fn downsample_with_normals(
+        &self,
+        cloud: &PointCloud,
+        voxel_size_m: f64,
+    ) -> Result<(PointCloud, PointIndex, Timings)> {
+        let t = Instant::now();
+        let mut down = voxel_down(cloud, voxel_size_m)?;
+        let mut timings = Timings { downsample_ms: ms(t), ..Timings::default() };
+        let t = Instant::now();
+        let index = PointIndex::new(&down.points)?;
+        let f = &self.config.features;
+        down.normals = Some(estimate_normals(
+            &down.points,
+            &index,
+            f.normal_radius_voxels * voxel_size_m,
+            f.normal_max_neighbors,
+            f.normal_orientation,
+        ));
+        timings.normals_ms = ms(t);
+        Ok((down, index, timings))
     }
 
     /// Descriptor matching between two described clouds: the putative correspondences.

@@ -35,7 +35,7 @@ use serde::{Deserialize, Serialize};
 use crate::cloud::PointCloud;
 use crate::config::MultiwayConfig;
 use crate::error::{Error, Result};
-use crate::geometry::{PointIndex, Transform, estimate_normals, voxel_down};
+use crate::geometry::{PointIndex, Transform};
 use crate::pipeline::{Described, IcpWhen, Registrar, Search};
 use crate::refine::icp;
 use pose_graph::{Edge, information_matrix, optimize};
@@ -335,7 +335,6 @@ fn refine_edges(
     poses: &mut [Transform],
 ) -> Result<usize> {
     let cfg = registrar.config();
-    let f = &cfg.features;
     let mut used = vec![false; clouds.len()];
     for &k in kept {
         used[reports[k].target] = true;
@@ -348,15 +347,7 @@ fn refine_edges(
             if !u {
                 return Ok(None);
             }
-            let mut d = voxel_down(c, fine_voxel_m)?;
-            let index = PointIndex::new(&d.points)?;
-            d.normals = Some(estimate_normals(
-                &d.points,
-                &index,
-                f.normal_radius_voxels * fine_voxel_m,
-                f.normal_max_neighbors,
-                f.normal_orientation,
-            ));
+            let (d, index, _) = registrar.downsample_with_normals(c, fine_voxel_m)?;
             Ok(Some((d, index)))
         })
         .collect::<Result<_>>()?;
