@@ -58,10 +58,8 @@ fn far_and_survey_coordinates_register_as_near_zero() {
             assert!(e.rotation_deg < 2.0 && e.translation_m < 0.05, "{by:?} {what}: {e:?}");
             // Every source point lands within 5 cm of where the truth puts it.
             let worst = source
-                .points
-                .iter()
-                .map(|p| {
-                    let w = [0, 1, 2].map(|k| f64::from(p[k]) + source.origin_m[k]);
+                .coordinates_m()
+                .map(|w| {
                     let (a, b) = (r.target_from_source.apply_f64(w), truth_far.apply_f64(w));
                     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
                 })
@@ -87,10 +85,9 @@ fn survey_coordinates_survive_a_ply_round_trip() {
     let back = parse_ply(&encode_ply(&far).unwrap(), path).unwrap();
     assert!(back.origin_m.iter().zip(far.origin_m).all(|(a, b)| (a - b).abs() <= 1.0), "{:?}", back.origin_m);
     // The coordinates themselves, to a tenth of a millimetre (f32 at 5e6 m: 0.5 m steps).
-    for (a, b) in far.points.iter().zip(&back.points) {
+    for (a, b) in far.coordinates_m().zip(back.coordinates_m()) {
         for k in 0..3 {
-            let (wa, wb) = (f64::from(a[k]) + far.origin_m[k], f64::from(b[k]) + back.origin_m[k]);
-            assert!((wa - wb).abs() < 1e-4, "{wa} {wb}");
+            assert!((a[k] - b[k]).abs() < 1e-4, "{a:?} {b:?}");
         }
     }
 }

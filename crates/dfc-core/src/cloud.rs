@@ -48,6 +48,14 @@ impl PointCloud {
         Self { points, normals, origin_m }
     }
 
+    /// The positions in the cloud's own coordinates, f64 (`origin_m + points[i]`).
+    pub fn coordinates_m(&self) -> impl Iterator<Item = [f64; 3]> + '_ {
+        let o = self.origin_m;
+        self.points
+            .iter()
+            .map(move |p| [f64::from(p[0]) + o[0], f64::from(p[1]) + o[1], f64::from(p[2]) + o[2]])
+    }
+
     /// The same cloud with its positions relative to `origin_m` instead (f64 arithmetic, then
     /// f32): what registration uses to bring two far-away clouds near zero together.
     #[must_use]

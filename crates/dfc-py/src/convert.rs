@@ -219,9 +219,7 @@ pub fn cloud_out<'py>(py: Python<'py>, cloud: &dfc_core::PointCloud) -> PyResult
     if cloud.origin_m == [0.0; 3] {
         return Ok(points_out(py, &cloud.points)?.into_any());
     }
-    let o = cloud.origin_m;
-    let world: Vec<f64> =
-        cloud.points.iter().flat_map(|p| [0, 1, 2].map(|k| f64::from(p[k]) + o[k])).collect();
+    let world: Vec<f64> = cloud.coordinates_m().flatten().collect();
     Ok(PyArray1::from_vec(py, world).reshape([cloud.points.len(), 3])?.into_any())
 }
 

@@ -137,9 +137,10 @@ pub fn run(cli: &Cli, args: &EvalArgs) -> Result<u8> {
             let r = Registrar::new(config)?
                 .register(&source, &target)
                 .with_context(|| format!("pair {}", p.name))?;
-            let e = r.error_against(&p.target_from_source);
-            // With how many of the correspondences the ground truth supports: the front end's quality.
+            // RE, TE, and how many of the correspondences the ground truth supports (the front
+            // end's quality).
             let gt = GroundTruthReport::new(&r, &p.target_from_source);
+            let e = PoseError { rotation_deg: gt.re_deg, translation_m: gt.te_m };
             let success = e.success(p.re_max_deg, p.te_max_m);
             let time_ms = r.timings.total_ms;
             if cli.json {

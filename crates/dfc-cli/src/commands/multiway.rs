@@ -95,9 +95,7 @@ pub fn run(cli: &Cli, args: &MultiwayArgs) -> Result<u8> {
             .zip(&m.world_from_fragment)
             .zip(&m.registered)
             .filter(|(_, ok)| **ok)
-            .flat_map(|((c, t), _)| {
-                c.points.iter().map(move |p| t.apply_f64([0, 1, 2].map(|k| f64::from(p[k]) + c.origin_m[k])))
-            })
+            .flat_map(|((c, t), _)| c.coordinates_m().map(move |p| t.apply_f64(p)))
             .collect();
         let map = dfc_core::geometry::voxel_down(&PointCloud::from_f64(&points, None), m.voxel_size_m)?;
         dfc_core::io::write_ply(out, &map)?;

@@ -48,18 +48,8 @@ pub fn run(cli: &Cli, args: &RegisterArgs) -> Result<u8> {
     })?;
     if let Some(out) = &args.output {
         // In f64 from the source's own coordinates: far from zero, f32 alone would lose them.
-        let o = source.origin_m;
-        let world: Vec<[f64; 3]> = source
-            .points
-            .iter()
-            .map(|p| {
-                r.target_from_source.apply_f64([
-                    f64::from(p[0]) + o[0],
-                    f64::from(p[1]) + o[1],
-                    f64::from(p[2]) + o[2],
-                ])
-            })
-            .collect();
+        let world: Vec<[f64; 3]> =
+            source.coordinates_m().map(|p| r.target_from_source.apply_f64(p)).collect();
         let normals =
             source.normals.as_ref().map(|n| n.iter().map(|v| r.target_from_source.rotate(*v)).collect());
         let moved = PointCloud::from_f64(&world, normals);

@@ -980,7 +980,7 @@ mod tests {
 
     /// The points in the cloud's own coordinates (origin added back).
     fn world(c: &PointCloud) -> Vec<[f64; 3]> {
-        c.points.iter().map(|p| [0, 1, 2].map(|k| f64::from(p[k]) + c.origin_m[k])).collect()
+        c.coordinates_m().collect()
     }
 
     fn assert_close(got: &[[f64; 3]], want: &[[f64; 3]], tolerance: f64) {
