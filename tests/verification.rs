@@ -72,7 +72,7 @@ fn a_symmetric_room_is_not_verified() {
     let target = symmetric_room();
     let truth = Transform::from_axis_angle([0.3, -0.2, 1.0], 0.7, [0.4, 1.1, -0.3]);
     let source: Vec<[f32; 3]> = target.iter().map(|p| truth.inverse().apply(*p)).collect();
-    for method in [Method::Geometric, Method::Sc2] {
+    for method in [Method::Geometric, Method::Sc2, Method::Ransac] {
         let r = Registrar::new(config(method))
             .unwrap()
             .register(&PointCloud::new(source.clone()), &PointCloud::new(target.clone()))
@@ -124,7 +124,7 @@ fn two_equally_supported_poses_are_ambiguous_one_is_not() {
     let truth = Transform::from_axis_angle([0.1, 0.2, 1.0], 0.9, [0.5, -0.4, 0.2]);
     let half_turn = Transform::from_axis_angle([0.0, 0.0, 1.0], std::f64::consts::PI, [0.0, 0.0, 0.0]);
     let twin = truth * half_turn;
-    for method in [Method::Geometric, Method::Sc2] {
+    for method in [Method::Geometric, Method::Sc2, Method::Ransac] {
         let registrar = Registrar::new(config(method)).unwrap();
         let one = registrar
             .register_correspondences(two_pose_correspondences(3000, 150, 0, &truth, &twin), 0.1)
@@ -140,6 +140,22 @@ fn two_equally_supported_poses_are_ambiguous_one_is_not() {
             two.reason
         );
     }
+}
+
+/// RANSAC keeps one hypothesis, so only the second opinion (sc2's hypotheses on the same
+/// correspondences) can show it the second pose.
+#[test]
+fn ransac_sees_the_second_pose_only_through_the_second_opinion() {
+    let truth = Transform::from_axis_angle([0.1, 0.2, 1.0], 0.9, [0.5, -0.4, 0.2]);
+    let half_turn = Transform::from_axis_angle([0.0, 0.0, 1.0], std::f64::consts::PI, [0.0, 0.0, 0.0]);
+    let corr = two_pose_correspondences(3000, 150, 140, &truth, &(truth * half_turn));
+    let mut without = config(Method::Ransac);
+    without.verify.second_opinion = false;
+    let alone = Registrar::new(without).unwrap().register_correspondences(corr.clone(), 0.1).unwrap();
+    assert!(alone.verified && alone.runner_up_inliers == 0, "{:?} {}", alone.reason, alone.runner_up_inliers);
+    let with = Registrar::new(config(Method::Ransac)).unwrap().register_correspondences(corr, 0.1).unwrap();
+    assert!(with.runner_up_inliers >= 130, "runner-up {}", with.runner_up_inliers);
+    assert!(!with.verified, "two poses with 150 and 140 inliers came back verified");
 }
 
 #[test]

@@ -340,6 +340,12 @@ section! {
         /// a winner no clearer of chance than a second answer). Calibrated on the visible real and
         /// cropped-real sets (BENCHMARKS.md).
         pub max_runner_up_ratio: f64 = 0.65,
+        /// Methods `dfc` and `ransac`: also solve with `sc2` on the same correspondences and
+        /// count its answer's inliers outside the winner's as a runner-up. Their own hypotheses
+        /// are too alike (`dfc`: neighbourhoods in feature space) or not kept (`ransac`) to show
+        /// a second answer; without this their `verified` is far less precise at low overlap
+        /// (ARCHITECTURE.md, "Verified").
+        pub second_opinion: bool = true,
     }
 }
 

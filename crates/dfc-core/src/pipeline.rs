@@ -733,13 +733,20 @@ impl Registrar {
                 }
             }
         };
+        let mut result = result;
+        if self.config.verify.second_opinion
+            && matches!(s.method, Method::Dfc | Method::Ransac)
+            && let Some(r) = result.as_mut()
+        {
+            let second = sc2::runner_up_outside(corr, &r.inlier_mask, &s.sc2_params(tau_m));
+            r.runner_up_inliers = r.runner_up_inliers.max(second);
+        }
         let policy = VerifyPolicy {
             min_inliers: self.config.verify.min_inliers,
             max_runner_up_ratio: self.config.verify.max_runner_up_ratio,
             min_correspondences: if s.method == Method::Dfc { MIN_CORRESPONDENCES } else { 3 },
         };
         let (mut verified, mut reason) = verify(result.as_ref(), corr, tau_m, &policy);
-        let mut result = result;
         let mut wide_search = false;
         if s.method == Method::Sc2 && s.sc2.wide_search && search == Search::Configured {
             let clear = result.as_ref().is_some_and(|r| {

@@ -29,7 +29,12 @@ def test_config_defaults_are_visible():
                       "multiway"}
     assert d["preprocess"] == {"voxel_size_m": None, "auto_voxel_target_points": 20000, "min_points": 30}
     assert d["solver"]["method"] == "sc2" and d["solver"]["num_seeds"] == 200 and d["solver"]["k"] == 40
-    assert d["verify"] == {"inlier_threshold_m": None, "min_inliers": 12, "max_runner_up_ratio": 0.65}
+    assert d["verify"] == {
+        "inlier_threshold_m": None,
+        "min_inliers": 12,
+        "max_runner_up_ratio": 0.65,
+        "second_opinion": True,
+    }
     assert d["refine"]["enabled"] is True
     assert d["multiway"]["prune_weight"] == 0.25 and d["multiway"]["refine_voxel_ratio"] == 0.5
     assert "num_seeds = 200" in dfc.Config().to_toml()

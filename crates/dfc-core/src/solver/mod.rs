@@ -31,6 +31,7 @@ pub struct SolverResult {
     /// Hypotheses that were scored.
     pub num_hypotheses: usize,
     /// The most correspondences another hypothesis explains among those the winner does not
-    /// (see `solver::verify::runner_up_inliers`; 0 for RANSAC, which keeps no hypotheses).
+    /// (see `solver::verify::runner_up_inliers`; 0 from RANSAC, which keeps no hypotheses, until
+    /// the pipeline's second opinion, `verify.second_opinion`, adds sc2's).
     pub runner_up_inliers: usize,
 }

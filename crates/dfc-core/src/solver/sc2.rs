@@ -302,27 +302,7 @@ pub fn solve(c: &Correspondences, p: &Sc2Params) -> Option<SolverResult> {
         return None;
     }
     let soa = SoaCorrespondences::new(c);
-    let bits = BitMatrix::new(&soa, p.sigma_m);
-    let scores = seed_scores(&bits, p.candidates.max(p.num_seeds));
-    let seeds = select_seeds(c, &scores, p.num_seeds, p.nms_radius_m);
-    let k = p.k.clamp(2, 63).min(n - 1);
-    let tau2 = (p.inlier_threshold_m * p.inlier_threshold_m) as f32;
-
-    let hypotheses: Vec<Hypothesis> = seeds
-        .par_iter()
-        .filter_map(|&s| {
-            let local = local_set(&bits, s as usize, k);
-            if local.len() < 3 {
-                return None;
-            }
-            let mat = local_matrix(&bits, &local);
-            let w = principal_vector(&mat, local.len(), p.power_iterations);
-            let t = weighted_procrustes(&c.source, &c.target, &local, &w)?;
-            let (count, score) = soa.count_inliers(&t.to_f32(), tau2);
-            Some(Hypothesis { target_from_source: t, num_inliers: count, score })
-        })
-        .collect();
-
+    let hypotheses = scored_hypotheses(c, &soa, p);
     let best = Hypothesis::best(&hypotheses)?;
     let (t, count, _) = refine_hypothesis(
         c,
@@ -342,6 +322,42 @@ pub fn solve(c: &Correspondences, p: &Sc2Params) -> Option<SolverResult> {
         num_hypotheses: hypotheses.len(),
         runner_up_inliers: runner_up,
     })
+}
+
+/// The solver's hypotheses as a second opinion on another solver's answer: the most
+/// correspondences any of them explains outside `winner_mask` (see [`runner_up_inliers`]); 0 when
+/// the solver cannot run (fewer than three or more than [`MAX_CORRESPONDENCES`] correspondences).
+#[must_use]
+pub fn runner_up_outside(c: &Correspondences, winner_mask: &[bool], p: &Sc2Params) -> usize {
+    if !(3..=MAX_CORRESPONDENCES).contains(&c.len()) {
+        return 0;
+    }
+    let soa = SoaCorrespondences::new(c);
+    runner_up_inliers(c, winner_mask, &scored_hypotheses(c, &soa, p), p.inlier_threshold_m)
+}
+
+/// One hypothesis per seed (step 4 of the module docs), each with its inlier count.
+fn scored_hypotheses(c: &Correspondences, soa: &SoaCorrespondences, p: &Sc2Params) -> Vec<Hypothesis> {
+    let n = c.len();
+    let bits = BitMatrix::new(soa, p.sigma_m);
+    let scores = seed_scores(&bits, p.candidates.max(p.num_seeds));
+    let seeds = select_seeds(c, &scores, p.num_seeds, p.nms_radius_m);
+    let k = p.k.clamp(2, 63).min(n - 1);
+    let tau2 = (p.inlier_threshold_m * p.inlier_threshold_m) as f32;
+    seeds
+        .par_iter()
+        .filter_map(|&s| {
+            let local = local_set(&bits, s as usize, k);
+            if local.len() < 3 {
+                return None;
+            }
+            let mat = local_matrix(&bits, &local);
+            let w = principal_vector(&mat, local.len(), p.power_iterations);
+            let t = weighted_procrustes(&c.source, &c.target, &local, &w)?;
+            let (count, score) = soa.count_inliers(&t.to_f32(), tau2);
+            Some(Hypothesis { target_from_source: t, num_inliers: count, score })
+        })
+        .collect()
 }
 
 #[cfg(test)]
