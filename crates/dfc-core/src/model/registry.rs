@@ -5,7 +5,7 @@
 //! looked for, in order, in `DFC_MODEL_DIR`, next to the executable and in its `models/` folder,
 //! and in the repository's `models/` (the checkout found at run time,
 //! [`super::discovery::repository_root`]); if none has it, the copy embedded in the library at build
-//! time (see `build.rs`) is used.
+//! time (see `build.rs`: a build without them fails) is used.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -39,13 +39,12 @@ pub fn model_search_path() -> Vec<(String, PathBuf)> {
     out
 }
 
-/// The copy of the shipped model `name` embedded at build time, if there is one.
+/// The copy of the shipped model `name` embedded at build time; `None` for a name that is not a
+/// shipped model.
 #[must_use]
 pub fn embedded_model(name: &str) -> Option<&'static [u8]> {
     match name {
-        #[cfg(dfc_model_indoor)]
         INDOOR_MODEL => Some(include_bytes!(env!("DFC_MODEL_INDOOR"))),
-        #[cfg(dfc_model_outdoor)]
         OUTDOOR_MODEL => Some(include_bytes!(env!("DFC_MODEL_OUTDOOR"))),
         _ => None,
     }
