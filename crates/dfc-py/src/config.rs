@@ -123,14 +123,22 @@ pub fn apply_model(
     Ok(())
 }
 
+/// The oldest ONNX Runtime the `ort` binding accepts (its `api-31` feature): the floor of the
+/// wheel's `learned` extra, `onnxruntime>=1.31`.
+const ONNXRUNTIME_MIN: (u32, u32) = (1, 31);
+
 /// With method `dfc` and no configured runtime: the ONNX Runtime library of the `onnxruntime`
-/// package of this interpreter (a dependency of the wheel), unless `ORT_DYLIB_PATH` is set.
-pub fn with_python_onnxruntime(py: Python<'_>, mut config: Config) -> Config {
+/// package of this interpreter (the wheel's `learned` extra), unless `ORT_DYLIB_PATH` is set.
+///
+/// # Errors
+/// `dfc.OnnxRuntimeError` when the package is older than [`ONNXRUNTIME_MIN`], naming its version
+/// and the install command that upgrades it (rather than the binding's load error).
+pub fn with_python_onnxruntime(py: Python<'_>, mut config: Config) -> PyResult<Config> {
     if config.solver.method != Method::Dfc
         || config.model.onnxruntime_path.is_some()
         || std::env::var_os("ORT_DYLIB_PATH").is_some()
     {
-        return config;
+        return Ok(config);
     }
     let found = (|| -> PyResult<Option<std::path::PathBuf>> {
         let spec = py.import("importlib.util")?.call_method1("find_spec", ("onnxruntime",))?;
@@ -148,9 +156,32 @@ pub fn with_python_onnxruntime(py: Python<'_>, mut config: Config) -> Config {
     if let Ok(Some(dir)) = found
         && dir.is_dir()
     {
+        let version: Option<String> = py
+            .import("importlib.metadata")
+            .and_then(|m| m.call_method1("version", ("onnxruntime",)))
+            .and_then(|v| v.extract())
+            .ok();
+        if let Some(v) = version
+            && parse_major_minor(&v).is_some_and(|mm| mm < ONNXRUNTIME_MIN)
+        {
+            let (major, minor) = ONNXRUNTIME_MIN;
+            return Err(crate::error::OnnxRuntimeError::new_err(format!(
+                "method 'dfc' needs onnxruntime {major}.{minor} or later, but onnxruntime {v} is installed; \
+                 `pip install \"dfc-registration[learned]\"` (or `pip install \"onnxruntime>={major}.{minor}\"`) upgrades it: {}",
+                dir.display()
+            )));
+        }
         config.model.onnxruntime_path = Some(dir);
     }
-    config
+    Ok(config)
+}
+
+/// `(major, minor)` of a version string such as `1.22.0` or `1.32.0.dev1`.
+fn parse_major_minor(version: &str) -> Option<(u32, u32)> {
+    let mut parts = version.split('.');
+    let major = parts.next()?.parse().ok()?;
+    let minor: String = parts.next()?.chars().take_while(char::is_ascii_digit).collect();
+    Some((major, minor.parse().ok()?))
 }
 
 /// The configuration the keyword options describe: a preset (or the defaults), then each option.

@@ -98,7 +98,7 @@ impl PyRegistrar {
     #[pyo3(signature = (config=None))]
     fn new(py: Python<'_>, config: Option<PyRef<'_, PyConfig>>) -> PyResult<Self> {
         let config = config.map_or_else(Config::default, |c| c.inner.clone());
-        let config = with_python_onnxruntime(py, config);
+        let config = with_python_onnxruntime(py, config)?;
         Ok(Self { inner: Arc::new(Registrar::new(config).map_err(|e| to_py(e, Context::Data))?) })
     }
 
@@ -193,7 +193,7 @@ fn register(
     if let Some(n) = threads {
         config.model.threads = n;
     }
-    let config = with_python_onnxruntime(py, config);
+    let config = with_python_onnxruntime(py, config)?;
     let registrar = Registrar::new(config).map_err(|e| to_py(e, Context::Data))?;
     register_clouds(py, &registrar, source, target, threads)
 }
@@ -215,7 +215,7 @@ fn register_correspondences(
 ) -> PyResult<PyRegistration> {
     let mut config = build_config(preset, None, inlier_threshold_m, method, true, seed)?;
     apply_model(&mut config, model, method.is_some())?;
-    let config = with_python_onnxruntime(py, config);
+    let config = with_python_onnxruntime(py, config)?;
     let registrar = Registrar::new(config).map_err(|e| to_py(e, Context::Data))?;
     register_corr(py, &registrar, source_points, target_points, inlier_threshold_m)
 }
@@ -241,7 +241,7 @@ fn register_multiway(
 ) -> PyResult<PyMultiway> {
     let mut config = build_config(preset, voxel_size_m, None, method, refine, seed)?;
     apply_model(&mut config, model, method.is_some())?;
-    let config = with_python_onnxruntime(py, config);
+    let config = with_python_onnxruntime(py, config)?;
     let registrar = Registrar::new(config).map_err(|e| to_py(e, Context::Data))?;
     register_multiway_clouds(py, &registrar, clouds, names)
 }
