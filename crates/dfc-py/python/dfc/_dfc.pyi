@@ -73,82 +73,135 @@ class Config:
         method: Optional[_Method] = None,
         refine: bool = True,
         seed: int = 0,
-    ) -> "Config": ...
+    ) -> "Config":
+        """A configuration from a preset ('indoor', 'outdoor', 'object'; None: the defaults, the
+        voxel chosen from the clouds) and the same keyword options as ``dfc.register``. Raises
+        ValueError for an unknown preset or an out-of-range value."""
     @classmethod
-    def from_toml(cls, text: str) -> "Config": ...
-    def to_toml(self) -> str: ...
+    def from_toml(cls, text: str) -> "Config":
+        """Parses a TOML document (as ``dfc config`` prints); missing fields take their defaults,
+        unknown fields raise ValueError."""
+    def to_toml(self) -> str:
+        """The configuration as TOML (fields that are None are left out: they take their default)."""
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "Config": ...
-    def to_dict(self) -> dict[str, Any]: ...
+    def from_dict(cls, data: dict[str, Any]) -> "Config":
+        """A configuration from a (possibly partial) nested dict, as ``to_dict`` returns; missing
+        fields take their defaults, unknown fields raise ValueError."""
+    def to_dict(self) -> dict[str, Any]:
+        """The configuration as a nested dict of plain values, one key per section (``preprocess``,
+        ``features``, ``matching``, ``model``, ``solver``, ``verify``, ``refine``, ``multiway``)."""
     @property
-    def seed(self) -> int: ...
+    def seed(self) -> int:
+        """Seed of every random choice."""
     @property
-    def method(self) -> Literal["geometric", "sc2", "ransac", "dfc"]: ...
+    def method(self) -> Literal["geometric", "sc2", "ransac", "dfc"]:
+        """The solver: 'sc2' (the default), 'geometric', 'ransac' or 'dfc'."""
     @property
-    def voxel_size_m(self) -> Optional[float]: ...
+    def voxel_size_m(self) -> Optional[float]:
+        """The voxel size, metres (None: chosen from the clouds)."""
     @property
-    def inlier_threshold_m(self) -> Optional[float]: ...
+    def inlier_threshold_m(self) -> Optional[float]:
+        """The inlier threshold tau, metres (None: 2 voxels)."""
     @property
-    def refine(self) -> bool: ...
-    def __eq__(self, value: object, /) -> bool: ...
-    def __reduce__(self) -> tuple[Any, tuple[dict[str, Any]]]: ...
+    def refine(self) -> bool:
+        """Whether ICP refinement runs."""
+    def __eq__(self, value: object, /) -> bool:
+        """The same settings, field by field."""
+    def __reduce__(self) -> tuple[Any, tuple[dict[str, Any]]]:
+        """Pickles the configuration as its ``to_dict()``."""
 
 @final
 class Registration:
     """The result of a registration: ``target_from_source`` and how far to trust it."""
 
     @property
-    def target_from_source(self) -> npt.NDArray[np.float64]: ...
+    def target_from_source(self) -> npt.NDArray[np.float64]:
+        """The 4x4 float64 matrix T with ``p_target = T @ p_source`` (metres)."""
     @property
-    def rotation(self) -> npt.NDArray[np.float64]: ...
+    def rotation(self) -> npt.NDArray[np.float64]:
+        """The 3x3 rotation of ``target_from_source``."""
     @property
-    def translation(self) -> npt.NDArray[np.float64]: ...
+    def translation(self) -> npt.NDArray[np.float64]:
+        """The translation of ``target_from_source``, metres, shape (3,)."""
     @property
-    def solver_target_from_source(self) -> npt.NDArray[np.float64]: ...
+    def solver_target_from_source(self) -> npt.NDArray[np.float64]:
+        """The solver's transform before ICP, 4x4 float64."""
     @property
-    def verified(self) -> bool: ...
+    def verified(self) -> bool:
+        """Whether the transform passed verification: enough inliers, an unambiguous winner,
+        non-degenerate geometry."""
     @property
-    def reason(self) -> Optional[str]: ...
+    def reason(self) -> Optional[str]:
+        """Why it did not pass verification; None when verified."""
     @property
-    def fitness(self) -> float: ...
+    def fitness(self) -> float:
+        """Fraction of the downsampled source points within the inlier threshold of the target after
+        alignment (NaN for ``register_correspondences``, which has no clouds)."""
     @property
-    def rmse_m(self) -> float: ...
+    def rmse_m(self) -> float:
+        """RMS distance of those points to the target, metres (NaN for
+        ``register_correspondences``)."""
     @property
-    def num_correspondences(self) -> int: ...
+    def num_correspondences(self) -> int:
+        """Putative correspondences the solver saw."""
     @property
-    def num_inliers(self) -> int: ...
+    def num_inliers(self) -> int:
+        """Correspondences within the inlier threshold under the solver's transform."""
     @property
-    def inlier_ratio(self) -> float: ...
+    def inlier_ratio(self) -> float:
+        """``num_inliers / num_correspondences``."""
     @property
-    def voxel_size_m(self) -> float: ...
+    def voxel_size_m(self) -> float:
+        """The voxel size used, metres (NaN for ``register_correspondences``)."""
     @property
-    def voxel_auto(self) -> bool: ...
+    def voxel_auto(self) -> bool:
+        """Whether the voxel size was chosen from the clouds."""
     @property
-    def inlier_threshold_m(self) -> float: ...
+    def inlier_threshold_m(self) -> float:
+        """The inlier threshold tau used, metres."""
     @property
-    def method(self) -> Literal["geometric", "sc2", "ransac", "dfc"]: ...
+    def method(self) -> Literal["geometric", "sc2", "ransac", "dfc"]:
+        """The solver that ran: 'sc2', 'geometric', 'ransac' or 'dfc'."""
     @property
-    def num_source_points(self) -> int: ...
+    def num_source_points(self) -> int:
+        """Source points after downsampling (without clouds: the correspondences)."""
     @property
-    def num_target_points(self) -> int: ...
+    def num_target_points(self) -> int:
+        """Target points after downsampling (without clouds: the correspondences)."""
     @property
-    def icp_iterations(self) -> int: ...
+    def icp_iterations(self) -> int:
+        """ICP iterations run (0 when refinement is off)."""
     @property
-    def num_hypotheses(self) -> int: ...
+    def num_hypotheses(self) -> int:
+        """Hypotheses the solver scored."""
     @property
-    def runner_up_inliers(self) -> int: ...
+    def runner_up_inliers(self) -> int:
+        """The most correspondences another hypothesis explains outside the winner's inliers (0 for
+        RANSAC)."""
     @property
-    def wide_search(self) -> bool: ...
+    def wide_search(self) -> bool:
+        """Whether method 'sc2' searched a second time, wider, because its first answer was not
+        clearly trusted (the answer is the wide search's)."""
     @property
-    def origin_m(self) -> tuple[float, float, float]: ...
+    def origin_m(self) -> tuple[float, float, float]:
+        """The working frame's origin (x, y, z), metres: ``correspondences`` are relative to it.
+        Zero unless the clouds lie farther than 1 km from zero; ``target_from_source`` is always
+        in the clouds' own coordinates."""
     @property
-    def inlier_mask(self) -> npt.NDArray[np.bool_]: ...
+    def inlier_mask(self) -> npt.NDArray[np.bool_]:
+        """Per correspondence: whether it is an inlier under the solver's transform, bool (M,)."""
     @property
-    def correspondences(self) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]: ...
+    def correspondences(self) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
+        """The correspondences the solver saw: (source points (M, 3), target points (M, 3)),
+        float32, relative to ``origin_m``."""
     @property
-    def correspondence_indices(self) -> npt.NDArray[np.int64]: ...
+    def correspondence_indices(self) -> npt.NDArray[np.int64]:
+        """Indices of the correspondences in the downsampled source and target clouds, int64 (M, 2)."""
     @property
-    def timings(self) -> dict[str, float]: ...
+    def timings(self) -> dict[str, float]:
+        """Wall time of each stage, milliseconds: downsample_ms, normals_ms, features_ms,
+        matching_ms, network_ms and model_load_ms (method 'dfc'; 0 otherwise), solver_ms,
+        refine_ms, total_ms."""
     def to_dict(self) -> dict[str, Any]:
         """The registration fields of ``dfc register --json`` (the schema ``RegistrationReport`` of
         dfc-core), as plain JSON-ready values; ``None`` for what was not measured:
@@ -170,9 +223,13 @@ class Registration:
         The per-correspondence arrays are left out (the pickled state adds them as bytes).
         """
     @classmethod
-    def _from_state(cls, state: dict[str, Any]) -> "Registration": ...
-    def __eq__(self, value: object, /) -> bool: ...
-    def __reduce__(self) -> tuple[Any, tuple[dict[str, Any]]]: ...
+    def _from_state(cls, state: dict[str, Any]) -> "Registration":
+        """Rebuilds a Registration from its pickled state."""
+    def __eq__(self, value: object, /) -> bool:
+        """Equal results: the same report (timings aside; NaN fields compare equal), inlier mask and
+        correspondences."""
+    def __reduce__(self) -> tuple[Any, tuple[dict[str, Any]]]:
+        """Pickles the whole result, the per-correspondence arrays included."""
 
 _EdgeStatus = Literal["unverified", "inconsistent", "pruned", "kept"]
 
@@ -192,23 +249,39 @@ class Multiway:
     """The result of a multiway registration: ``world_from_fragment`` per fragment, the first fragment's frame the world."""
 
     @property
-    def world_from_fragment(self) -> npt.NDArray[np.float64]: ...
+    def world_from_fragment(self) -> npt.NDArray[np.float64]:
+        """Per fragment, the 4x4 transform with ``p_world = T @ p_fragment`` (metres): float64,
+        shape (K, 4, 4). The first fragment's is the identity; an unregistered one's is a guess
+        (see ``guessed``) or the identity."""
     @property
-    def registered(self) -> list[bool]: ...
+    def registered(self) -> list[bool]:
+        """Per fragment: whether trusted pairs connect it to the first fragment."""
     @property
-    def guessed(self) -> list[bool]: ...
+    def guessed(self) -> list[bool]:
+        """Per fragment not registered: whether its pose is a guess, chained from the best-supported
+        untrusted pair to a placed fragment (better than nothing for a map; not to be trusted)."""
     @property
-    def names(self) -> list[str]: ...
+    def names(self) -> list[str]:
+        """The fragments' labels (``names``, or 'fragment 0', 'fragment 1', ...)."""
     @property
-    def edges(self) -> list[_Edge]: ...
+    def edges(self) -> list[_Edge]:
+        """Every pair tried, as dicts: target and source (fragment indices, target < source),
+        verified, reason, num_inliers, fitness (of the pairwise registration), status
+        ('unverified', 'inconsistent', 'pruned' or 'kept'), weight (the final line-process
+        weight, None outside the pose graph), target_from_source (the pairwise 4x4 float64)."""
     @property
-    def voxel_size_m(self) -> float: ...
+    def voxel_size_m(self) -> float:
+        """The voxel size used for every fragment, metres."""
     @property
-    def inlier_threshold_m(self) -> float: ...
+    def inlier_threshold_m(self) -> float:
+        """The inlier threshold tau, metres."""
     @property
-    def graph_iterations(self) -> int: ...
+    def graph_iterations(self) -> int:
+        """Levenberg-Marquardt iterations of the pose-graph optimisations, all together."""
     @property
-    def timings_ms(self) -> dict[str, float]: ...
+    def timings_ms(self) -> dict[str, float]:
+        """Wall time of each stage, milliseconds: describe, pairwise, graph, optimize, refine,
+        total."""
     def to_dict(self) -> dict[str, Any]:
         """The ``data`` of ``dfc multiway --json`` (the schema ``MultiwayReport`` of dfc-core), as
         plain JSON-ready values:
@@ -226,29 +299,44 @@ class Multiway:
           ``total`` (the CLI also writes ``load``).
         """
     @classmethod
-    def _from_state(cls, state: dict[str, Any]) -> "Multiway": ...
-    def __eq__(self, value: object, /) -> bool: ...
-    def __reduce__(self) -> tuple[Any, tuple[dict[str, Any]]]: ...
+    def _from_state(cls, state: dict[str, Any]) -> "Multiway":
+        """Rebuilds a Multiway from its pickled state."""
+    def __eq__(self, value: object, /) -> bool:
+        """Equal results: the same report, timings aside."""
+    def __reduce__(self) -> tuple[Any, tuple[dict[str, Any]]]:
+        """Pickles the whole result."""
 
 @final
 class Registrar:
     """A configured, reusable registration pipeline; immutable and safe to share between threads."""
 
-    def __new__(cls, config: Optional[Config] = None) -> "Registrar": ...
+    def __new__(cls, config: Optional[Config] = None) -> "Registrar":
+        """A registrar for ``config`` (None: ``dfc.Config()``, the defaults). With method 'dfc', the
+        ONNX Runtime library is found here (the ``onnxruntime`` package: ``pip install
+        'dfc-registration[learned]'``)."""
     @property
-    def config(self) -> Config: ...
-    def register(self, source: _Points, target: _Points) -> Registration: ...
+    def config(self) -> Config:
+        """The configuration."""
+    def register(self, source: _Points, target: _Points) -> Registration:
+        """Registers ``source`` onto ``target`` ((N, 3) float arrays, or Open3D ``PointCloud``
+        objects); the GIL is released meanwhile."""
     def register_correspondences(
         self,
         source_points: _Points,
         target_points: _Points,
         *,
         inlier_threshold_m: Optional[float] = None,
-    ) -> Registration: ...
+    ) -> Registration:
+        """Runs the solver and verification on given correspondences: row i of ``source_points``
+        matches row i of ``target_points``. ``inlier_threshold_m`` defaults to the config's."""
     def register_multiway(
         self, clouds: Sequence[_Points], *, names: Optional[Sequence[str]] = None
-    ) -> "Multiway": ...
-    def __reduce__(self) -> tuple[Any, tuple[Config]]: ...
+    ) -> "Multiway":
+        """Registers the fragments ``clouds`` (two or more (N, 3) float arrays) into the frame of
+        the first (the config's ``multiway`` section for the stages after the pairs); ``names``
+        label them. The GIL is released meanwhile."""
+    def __reduce__(self) -> tuple[Any, tuple[Config]]:
+        """Pickles the registrar as its configuration."""
 
 def register(
     source: _Points,
@@ -262,7 +350,26 @@ def register(
     seed: int = 0,
     model: Optional[_Path] = None,
     threads: Optional[int] = None,
-) -> Registration: ...
+) -> Registration:
+    """Registers ``source`` onto ``target`` ((N, 3) float arrays, or Open3D ``PointCloud`` objects):
+    returns a Registration with ``target_from_source``, whether it is verified, and diagnostics.
+    The GIL is released meanwhile.
+
+    ``preset``: 'indoor', 'outdoor', 'object' or None (the voxel is chosen from the clouds); the
+    other options override it. ``voxel_size_m``: the downsampling voxel, metres.
+    ``inlier_threshold_m``: the distance, in metres, under which a correspondence counts as an
+    inlier (default: the preset's, else 2 x the voxel size). ``method``: 'sc2' (the default),
+    'geometric', 'ransac' or 'dfc' (the trained network, through the ``onnxruntime`` package's
+    library: ``pip install 'dfc-registration[learned]'``). ``refine``: whether ICP runs.
+    ``seed``: seed of every random choice. ``model``: an ONNX model for method 'dfc' (default: the
+    shipped indoor or outdoor model, chosen by the inlier threshold); giving one implies method
+    'dfc'. ``threads``: how many worker threads the call uses (and ONNX Runtime's intra-op threads
+    for method 'dfc'; default: one per core, or ``RAYON_NUM_THREADS``); the result does not depend
+    on it.
+
+    Raises ValueError for bad arrays or options, ``dfc.ModelError`` / ``dfc.OnnxRuntimeError``
+    when method 'dfc' cannot run.
+    """
 def register_correspondences(
     source_points: _Points,
     target_points: _Points,
@@ -272,7 +379,11 @@ def register_correspondences(
     method: Optional[_Method] = None,
     seed: int = 0,
     model: Optional[_Path] = None,
-) -> Registration: ...
+) -> Registration:
+    """Registers your own correspondences (from FCGF or any learned descriptor): row i of
+    ``source_points`` matches row i of ``target_points``, most matches may be wrong. Runs the
+    solver and verification (no ICP: there are no clouds). ``inlier_threshold_m`` defaults to the
+    preset's; the other options are those of ``register``."""
 def register_multiway(
     clouds: Sequence[_Points],
     *,
@@ -283,18 +394,38 @@ def register_multiway(
     refine: bool = True,
     seed: int = 0,
     model: Optional[_Path] = None,
-) -> Multiway: ...
-def read_ply(path: _Path) -> npt.NDArray[np.float32] | npt.NDArray[np.float64]: ...
-def read_cloud(path: _Path) -> npt.NDArray[np.float32] | npt.NDArray[np.float64]: ...
-def write_ply(path: _Path, points: _Points, *, normals: Optional[_Points] = None) -> None: ...
-def voxel_down(points: _Points, voxel_size_m: float) -> npt.NDArray[np.float32]: ...
+) -> Multiway:
+    """Registers the fragments ``clouds`` (a sequence of two or more (N, 3) float arrays, scans of
+    one scene) into the frame of the first: returns a Multiway with ``world_from_fragment`` per
+    fragment, which fragments registered, and what became of every pair. Every pair is
+    registered; the pairs that verify and agree around triangles become the edges of a robust
+    pose graph. ``names`` label the fragments (in errors and ``to_dict()``); the other options
+    are those of ``register``. The GIL is released meanwhile."""
+def read_ply(path: _Path) -> npt.NDArray[np.float32] | npt.NDArray[np.float64]:
+    """Reads a PLY file (ascii or binary; float or double x/y/z) as an (N, 3) float32 array (float64
+    for coordinates farther than 1 km from zero, which float32 would round). Raises OSError for a
+    file that cannot be read or is not a valid point cloud."""
+def read_cloud(path: _Path) -> npt.NDArray[np.float32] | npt.NDArray[np.float64]:
+    """Reads a point cloud (PLY, PCD, XYZ/TXT or NPY, chosen by the extension) as an (N, 3) float32
+    array (float64 for coordinates farther than 1 km from zero, which float32 would round).
+    Raises OSError for a file that cannot be read or is not a valid point cloud."""
+def write_ply(path: _Path, points: _Points, *, normals: Optional[_Points] = None) -> None:
+    """Writes ``points`` ((N, 3) floats; optionally ``normals`` of the same shape) as a binary PLY
+    file (doubles for coordinates farther than 1 km from zero). Raises OSError if the file cannot
+    be written."""
+def voxel_down(points: _Points, voxel_size_m: float) -> npt.NDArray[np.float32]:
+    """Downsamples ``points`` ((N, 3) floats) to one point (the centroid) per occupied voxel of edge
+    ``voxel_size_m`` metres; returns (M, 3) float32, sorted by voxel."""
 def estimate_normals(
     points: _Points,
     *,
     radius_m: float,
     max_neighbors: int = 30,
     orientation: Union[Literal["towards_centroid", "none"], Sequence[float], None] = None,
-) -> npt.NDArray[np.float32]: ...
+) -> npt.NDArray[np.float32]:
+    """Unit normals ((N, 3) float32) by PCA over each point's ``max_neighbors`` nearest neighbours
+    within ``radius_m`` metres. ``orientation``: 'towards_centroid' (the default: invariant under
+    rigid motion), 'none' (the sign PCA gives), or a viewpoint (x, y, z) to face."""
 def fpfh(
     points: _Points,
     *,
@@ -303,7 +434,11 @@ def fpfh(
     normals: Optional[_Points] = None,
     normal_radius_m: Optional[float] = None,
     normal_max_neighbors: int = 30,
-) -> npt.NDArray[np.float32]: ...
+) -> npt.NDArray[np.float32]:
+    """33-bin FPFH descriptors ((N, 33) float32, Open3D's definition) of ``points`` with neighbours
+    within ``radius_m`` metres (at most ``max_neighbors``). Without ``normals``, they are
+    estimated first with ``normal_radius_m`` (default: 0.4 x ``radius_m``) and
+    ``normal_max_neighbors``, oriented towards the centroid."""
 def match_features(
     source_features: _Features,
     target_features: _Features,
@@ -311,7 +446,12 @@ def match_features(
     mutual: bool = False,
     max_correspondences: int = 5000,
     seed: int = 0,
-) -> npt.NDArray[np.int64]: ...
+) -> npt.NDArray[np.int64]:
+    """Matches each source descriptor to its nearest target descriptor (Euclidean; (N, D) float
+    arrays with D <= 33, e.g. FPFH or a 32-d learned descriptor; an Open3D ``Feature``, whose
+    ``data`` is (33, N), is read transposed). ``mutual`` keeps only pairs that are each other's
+    nearest neighbour; at most ``max_correspondences`` pairs are kept (a seeded uniform
+    subsample). Returns (M, 2) int64: rows (source index, target index)."""
 
 def _after_fork_in_child() -> None:
     """Internal: called in a child just forked (``os.register_at_fork``); the next call builds new thread pools."""
