@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Builds the dfc Python wheel (crates/dfc-py) into the virtual environment .venv at the repository
+# Builds the dfc Python wheel (crates/dfc-py) as users get it (scripts/build_wheel.sh: from the
+# sdist, manylinux2014, abi3), installs it into the virtual environment .venv at the repository
 # root, then runs its pytest suite and the stub check (mypy.stubtest). Needs Rust and python3
 # (3.9 or later) with network access to PyPI and crates.io the first time.
 #
@@ -11,7 +12,7 @@ ROOT=$(pwd)
 
 PYTHON=${PYTHON:-python3}
 VENV=.venv
-WHEELS=target/dfc-py-wheels
+WHEELS=target/wheels
 
 if [ ! -x "$VENV/bin/python" ]; then
     "$PYTHON" -m venv "$VENV"
@@ -22,14 +23,17 @@ VPY="$ROOT/$VENV/bin/python"
 # The CLI, for the test that compares the Python result with the CLI's on the same settings.
 cargo build --release --locked -p dfc-cli
 
-# The wheel itself (release build, abi3), installed as a user would install it.
-rm -rf "$WHEELS"
-"$VPY" -m maturin build --release --locked --quiet -m crates/dfc-py/Cargo.toml -i "$VPY" -o "$WHEELS"
-"$VPY" -m pip install --quiet --disable-pip-version-check --force-reinstall --no-deps "$ROOT/$WHEELS"/dfc-*.whl
+# The wheel itself, installed as a user would install it.
+WHEELS="$WHEELS" VENV="$VENV" PYTHON="$PYTHON" scripts/build_wheel.sh
+WHEEL=$(ls "$ROOT/$WHEELS"/dfc_registration-*-manylinux*.whl)
+# The distribution was called `dfc` before (a name PyPI gives another project): a venv made then
+# holds it, with the same `dfc` package folder.
+"$VPY" -m pip uninstall --quiet --disable-pip-version-check --yes dfc 2>/dev/null || true
+"$VPY" -m pip install --quiet --disable-pip-version-check --force-reinstall --no-deps "$WHEEL"
 
 # Run from the tests folder's parent so that `dfc` is the installed wheel, not the source tree.
 cd crates/dfc-py
-PYTHONDONTWRITEBYTECODE=1 DFC_CLI="$ROOT/target/release/dfc" "$VPY" -m pytest tests -q -p no:cacheprovider
+PYTHONDONTWRITEBYTECODE=1 DFC_CLI="$ROOT/target/release/dfc" DFC_WHEEL="$WHEEL" "$VPY" -m pytest tests -q -p no:cacheprovider
 # The stubs against the compiled module; run in target/ so that mypy's cache lands there.
 cd "$ROOT/target"
 "$VPY" -m mypy.stubtest dfc --allowlist "$ROOT/crates/dfc-py/stubtest-allowlist.txt"
