@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 import platform
+import shutil
 import subprocess
 import sys
 import tarfile
@@ -87,12 +88,17 @@ print(r.method, r.verified, float(np.linalg.norm(r.target_from_source[:3, 3] - g
 
 
 def test_a_build_without_a_model_fails_naming_it(sdist, tmp_path):
+    # Unpacked in one fixed folder of target/: cargo keys the build script's output by the
+    # source path, so a fixed path leaves one small build folder, not one per run.
+    unpacked = REPO / "target" / "sdist-without-model"
+    shutil.rmtree(unpacked, ignore_errors=True)
+    unpacked.mkdir(parents=True)
     with tarfile.open(sdist) as tar:
         if hasattr(tarfile, "data_filter"):
-            tar.extractall(tmp_path, filter="data")
+            tar.extractall(unpacked, filter="data")
         else:  # Python before 3.9.17 / 3.10.12 / 3.11.4
-            tar.extractall(tmp_path)
-    (tree,) = tmp_path.glob("dfc_registration-*")
+            tar.extractall(unpacked)
+    (tree,) = unpacked.glob("dfc_registration-*")
     (tree / "models" / "dfc_outdoor.onnx").unlink()
     # The arguments and target folder of scripts/build_wheel.sh: the dependencies are already
     # built there, so only dfc-core's build script runs before it fails.
@@ -102,6 +108,7 @@ def test_a_build_without_a_model_fails_naming_it(sdist, tmp_path):
          "--zig", "--target", f"{platform.machine()}-unknown-linux-gnu", "--compatibility", "manylinux2014"],
         cwd=tree, env=env, capture_output=True, text=True, timeout=1200,
     )
+    shutil.rmtree(unpacked, ignore_errors=True)
     assert out.returncode != 0
     assert "the shipped model" in out.stderr and "dfc_outdoor.onnx is missing" in out.stderr, out.stderr[-3000:]
     assert not list((tmp_path / "wheels").glob("*.whl"))
