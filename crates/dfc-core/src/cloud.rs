@@ -5,7 +5,11 @@ use crate::error::{Error, Result};
 /// A 3-D point (x, y, z) in metres, stored as f32 like every scanner's output.
 pub type Point = [f32; 3];
 
-/// A point cloud: positions and, optionally, unit normals of the same length.
+/// An 8-bit colour (red, green, blue), what PLY's `uchar red green blue` and PCD's packed `rgb`
+/// hold.
+pub type Rgb = [u8; 3];
+
+/// A point cloud: positions and, optionally, unit normals and colours of the same length.
 ///
 /// Positions are f32 relative to `origin_m` (f64): the point's coordinates in the cloud's own
 /// frame are `origin_m + points[i]`. The origin is zero unless the cloud was read from f64
@@ -17,6 +21,9 @@ pub struct PointCloud {
     pub points: Vec<Point>,
     /// Unit normals, one per point, if known.
     pub normals: Option<Vec<Point>>,
+    /// Colours, one per point, if the file had them. Registration does not use them; they are
+    /// read so that what is written back (`dfc register --output`) keeps them.
+    pub colors: Option<Vec<Rgb>>,
     /// Where the positions are measured from, metres, in the cloud's frame.
     pub origin_m: [f64; 3],
 }
@@ -29,7 +36,7 @@ impl PointCloud {
     /// A cloud from positions only (origin zero).
     #[must_use]
     pub fn new(points: Vec<Point>) -> Self {
-        Self { points, normals: None, origin_m: [0.0; 3] }
+        Self { points, normals: None, colors: None, origin_m: [0.0; 3] }
     }
 
     /// A cloud from f64 positions: when the first point lies farther than [`FAR_FROM_ZERO_M`]
@@ -45,7 +52,13 @@ impl PointCloud {
             .iter()
             .map(|p| [(p[0] - origin_m[0]) as f32, (p[1] - origin_m[1]) as f32, (p[2] - origin_m[2]) as f32])
             .collect();
-        Self { points, normals, origin_m }
+        Self { points, normals, colors: None, origin_m }
+    }
+
+    /// The same cloud with `colors` (one per point; see [`PointCloud::validate`]).
+    #[must_use]
+    pub fn with_colors(self, colors: Option<Vec<Rgb>>) -> Self {
+        Self { colors, ..self }
     }
 
     /// The positions in the cloud's own coordinates, f64 (`origin_m + points[i]`).
@@ -73,7 +86,7 @@ impl PointCloud {
                 ]
             })
             .collect();
-        Self { points, normals: self.normals.clone(), origin_m }
+        Self { points, normals: self.normals.clone(), colors: self.colors.clone(), origin_m }
     }
 
     /// Number of points.
@@ -88,8 +101,8 @@ impl PointCloud {
         self.points.is_empty()
     }
 
-    /// Checks that the cloud is non-empty, that every coordinate is finite and, if normals are
-    /// present, that there is one per point. `what` names the cloud in the message (a path or
+    /// Checks that the cloud is non-empty, that every coordinate is finite and, if normals or
+    /// colours are present, that there is one per point. `what` names the cloud in the message (a path or
     /// "source").
     ///
     /// # Errors
@@ -110,6 +123,15 @@ impl PointCloud {
             return Err(Error::InvalidInput(format!(
                 "{} normals for {} points: {what}",
                 n.len(),
+                self.points.len()
+            )));
+        }
+        if let Some(c) = &self.colors
+            && c.len() != self.points.len()
+        {
+            return Err(Error::InvalidInput(format!(
+                "{} colours for {} points: {what}",
+                c.len(),
                 self.points.len()
             )));
         }

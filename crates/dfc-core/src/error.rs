@@ -28,12 +28,24 @@ pub enum Error {
     },
     /// The file's extension (and content) matches no supported format.
     #[error(
-        "unknown point-cloud format (supported: .ply, .pcd, .xyz, .txt, .npy): {}",
+        "unknown point-cloud format (supported: .ply, .pcd, .xyz, .txt, .npy, .bin (KITTI), .las, .laz): {}",
         path.display()
     )]
     UnknownFormat {
         /// The file concerned.
         path: PathBuf,
+    },
+    /// A cloud is to be written to a file whose extension names no format dfc writes.
+    #[error(
+        "cannot write a point cloud as {} (written: .ply, .pcd): {}",
+        if extension.is_empty() { "a file without an extension".to_owned() } else { format!("`.{extension}`") },
+        path.display()
+    )]
+    UnknownOutputFormat {
+        /// The file concerned.
+        path: PathBuf,
+        /// Its extension, lower case (empty if it has none).
+        extension: String,
     },
     /// Input data that no stage can work with (empty cloud, NaN coordinates, too few points).
     #[error("{0}")]

@@ -3,7 +3,7 @@
 //! | dfc-core error | Python exception |
 //! |---|---|
 //! | `Io` (a file cannot be opened, read or written) | `OSError` built from the errno, so `FileNotFoundError`, `PermissionError`, ...; `.filename` is the path |
-//! | `Format`, `UnknownFormat` (the file's content or extension) | `OSError` |
+//! | `Format`, `UnknownFormat`, `UnknownOutputFormat` (the file's content or extension) | `OSError` |
 //! | `InvalidInput` while reading a file (an empty cloud, NaN in the file) | `OSError` |
 //! | `InvalidInput` otherwise (arrays, too few points after downsampling) | `ValueError` |
 //! | `Config` (a value out of range, an unknown preset or key) | `ValueError` |
@@ -63,7 +63,9 @@ pub fn to_py(err: Error, context: Context) -> PyErr {
                 None => PyOSError::new_err(format!("{message}: {filename}")),
             }
         }
-        e @ (Error::Format { .. } | Error::UnknownFormat { .. }) => PyOSError::new_err(e.to_string()),
+        e @ (Error::Format { .. } | Error::UnknownFormat { .. } | Error::UnknownOutputFormat { .. }) => {
+            PyOSError::new_err(e.to_string())
+        }
         Error::InvalidInput(message) => match context {
             Context::File => PyOSError::new_err(message),
             Context::Data => PyValueError::new_err(message),

@@ -62,7 +62,8 @@ fn check_voxel(voxel_size_m: f64) -> Result<()> {
     Ok(())
 }
 
-/// Downsamples `cloud` to one point per occupied voxel of edge `voxel_size_m` metres.
+/// Downsamples `cloud` to one point per occupied voxel of edge `voxel_size_m` metres: the
+/// centroid of its points, their normals' normalised sum and their colours' rounded mean.
 ///
 /// # Errors
 /// [`Error::Config`] for a non-positive voxel size, [`Error::InvalidInput`] if the voxel is so
@@ -123,7 +124,22 @@ pub fn voxel_down(cloud: &PointCloud, voxel_size_m: f64) -> Result<PointCloud> {
             })
             .collect()
     });
-    Ok(PointCloud { points, normals, origin_m: cloud.origin_m })
+    // Colours are averaged per channel (rounded), as Open3D's voxel_down_sample does.
+    let colors = cloud.colors.as_ref().map(|colors| {
+        runs.par_iter()
+            .map(|&(a, b)| {
+                let mut s = [0u64; 3];
+                for &(_, i) in &keys[a..b] {
+                    for (sk, &c) in s.iter_mut().zip(&colors[i as usize]) {
+                        *sk += u64::from(c);
+                    }
+                }
+                let n = (b - a) as u64;
+                s.map(|sk| ((2 * sk + n) / (2 * n)) as u8)
+            })
+            .collect()
+    });
+    Ok(PointCloud { points, normals, colors, origin_m: cloud.origin_m })
 }
 
 /// Number of occupied voxels of edge `voxel_size_m`, without building the cloud.
@@ -152,6 +168,16 @@ mod tests {
         assert!((d.points[0][0] - 0.02).abs() < 1e-6 && (d.points[0][1] - 0.03).abs() < 1e-6);
         assert!((d.points[1][0] - 1.04).abs() < 1e-6);
         assert_eq!(count_voxels(&cloud.points, 0.1).unwrap(), 2);
+    }
+
+    #[test]
+    fn colours_are_averaged_per_voxel() {
+        let cloud = PointCloud::new(vec![[1.05, 0.0, 0.0], [0.01, 0.01, 0.0], [0.03, 0.05, 0.0]])
+            .with_colors(Some(vec![[9, 8, 7], [10, 0, 255], [13, 1, 254]]));
+        let d = voxel_down(&cloud, 0.1).unwrap();
+        // (10 + 13) / 2 = 11.5 rounds up, (0 + 1) / 2 too, (255 + 254) / 2 = 254.5 too.
+        assert_eq!(d.colors, Some(vec![[12, 1, 255], [9, 8, 7]]));
+        assert!(voxel_down(&PointCloud::new(vec![[0.0; 3]]), 0.1).unwrap().colors.is_none());
     }
 
     #[test]

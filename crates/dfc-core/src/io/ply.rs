@@ -2,18 +2,19 @@
 //!
 //! The header is parsed with `ply-rs`; the body is read by the code here, which is much faster
 //! than `ply-rs`'s per-vertex hash maps (a 300k-vertex binary cloud loads in a few milliseconds).
-//! Only the `vertex` element is read: its `x`, `y`, `z` properties (any scalar type) and, when all
-//! three are present, `nx`, `ny`, `nz` as normals. Other vertex properties (colours, intensity,
-//! curvature...) are skipped, elements before `vertex` (such as `face` with list properties) are
-//! walked over and elements after it are ignored. NaN coordinates are kept here and rejected
-//! later by [`PointCloud::validate`].
+//! Only the `vertex` element is read: its `x`, `y`, `z` properties (any scalar type), when all
+//! three are present `nx`, `ny`, `nz` as normals, and `red`, `green`, `blue` as colours (`uchar`
+//! as they are; other integer types clamped to 0-255; `float`/`double` as fractions, times 255).
+//! Other vertex properties (alpha, intensity, curvature...) are skipped, elements before `vertex`
+//! (such as `face` with list properties) are walked over and elements after it are ignored. NaN
+//! coordinates are kept here and rejected later by [`PointCloud::validate`].
 
 use std::borrow::Cow;
 use std::path::Path;
 
 use ply_rs::ply::{Encoding, PropertyType, ScalarType};
 
-use crate::cloud::{Point, PointCloud};
+use crate::cloud::{PointCloud, Rgb};
 use crate::error::{Error, Result};
 
 /// A scalar type of a binary field, shared by the PLY and PCD readers.
@@ -137,16 +138,41 @@ struct Header {
     line_count: usize,
 }
 
-/// Where the coordinates (and normals) sit among the vertex properties.
+/// Where the coordinates (and normals and colours) sit among the vertex properties.
 struct VertexLayout {
-    /// Property index of x, y, z and, if present, nx, ny, nz.
+    /// Property index of x, y, z, then, if present, of nx, ny, nz, then of red, green, blue.
+    /// Target `k` is decoded into slot `k` of a vertex's values.
     targets: Vec<usize>,
+    /// Whether `targets` holds nx, ny, nz (slots 3..6).
+    normals: bool,
+    /// Whether `targets` holds red, green, blue (the last three slots).
+    colors: bool,
+    /// Whether the colours are floating point (fractions of 1) rather than integers (of 255).
+    colors_float: bool,
+}
+
+impl VertexLayout {
+    /// Number of slots holding positions and normals (3 or 6): the colours follow.
+    const fn geometry(&self) -> usize {
+        if self.normals { 6 } else { 3 }
+    }
+}
+
+/// Slots of decoded values per vertex: positions, normals, colours.
+const SLOTS: usize = 9;
+
+/// One colour channel from its decoded value: a fraction of 1 for floating-point properties,
+/// else an integer clamped to 0-255.
+fn channel(v: f64, float: bool) -> u8 {
+    let v = if float { v * 255.0 } else { v };
+    if v.is_nan() { 0 } else { v.round().clamp(0.0, 255.0) as u8 }
 }
 
 /// Parses a PLY file (ascii, binary little- or big-endian) held in memory.
 ///
 /// Reads the `vertex` element's `x`, `y`, `z` (any scalar type, converted to `f32`) and, if all
-/// three are present, `nx`, `ny`, `nz` as normals. Other properties and elements are skipped.
+/// three are present, `nx`, `ny`, `nz` as normals and `red`, `green`, `blue` as colours. Other
+/// properties and elements are skipped.
 /// Non-finite coordinates are returned as they are (see [`PointCloud::validate`]).
 ///
 /// # Errors
@@ -173,7 +199,8 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<PointCloud> {
     }
 }
 
-/// Finds `x`, `y`, `z` (required, scalar) and `nx`, `ny`, `nz` (optional, all or nothing).
+/// Finds `x`, `y`, `z` (required, scalar), `nx`, `ny`, `nz` and `red`, `green`, `blue` (optional,
+/// all or nothing).
 fn vertex_layout(vertex: &Element, path: &Path) -> Result<VertexLayout> {
     let find = |name: &str| -> Result<Option<usize>> {
         match vertex.props.iter().position(|(n, _)| n == name) {
@@ -194,10 +221,23 @@ fn vertex_layout(vertex: &Element, path: &Path) -> Result<VertexLayout> {
         targets.push(i);
     }
     let normals = [find("nx")?, find("ny")?, find("nz")?];
-    if let [Some(a), Some(b), Some(c)] = normals {
+    let has_normals = if let [Some(a), Some(b), Some(c)] = normals {
         targets.extend([a, b, c]);
-    }
-    Ok(VertexLayout { targets })
+        true
+    } else {
+        false
+    };
+    let colors = [find("red")?, find("green")?, find("blue")?];
+    let (has_colors, colors_float) = if let [Some(a), Some(b), Some(c)] = colors {
+        targets.extend([a, b, c]);
+        let float = [a, b, c]
+            .iter()
+            .any(|&i| matches!(vertex.props.get(i), Some((_, Prop::Scalar(Scalar::F32 | Scalar::F64)))));
+        (true, float)
+    } else {
+        (false, false)
+    };
+    Ok(VertexLayout { targets, normals: has_normals, colors: has_colors, colors_float })
 }
 
 /// Splits off the header (up to and including the `end_header` line), checks it for inputs that
@@ -321,14 +361,21 @@ fn truncated(done: usize, count: usize, path: &Path) -> Error {
     Error::format(path, format!("PLY body ends after {done} of {count} vertices"))
 }
 
-/// Splits the decoded vertex values into points and (if six per vertex) normals.
-/// A cloud from per-vertex values read as f64 (positions, then normals): positions far from zero
-/// keep their precision through [`PointCloud::from_f64`].
-fn assemble(values: &[[f64; 6]], with_normals: bool) -> PointCloud {
+/// A cloud from per-vertex values read as f64 (positions, then normals and colours as `layout`
+/// says): positions far from zero keep their precision through [`PointCloud::from_f64`].
+fn assemble(values: &[[f64; SLOTS]], layout: &VertexLayout) -> PointCloud {
     let points: Vec<[f64; 3]> = values.iter().map(|v| [v[0], v[1], v[2]]).collect();
     let normals =
-        with_normals.then(|| values.iter().map(|v| [v[3] as f32, v[4] as f32, v[5] as f32]).collect());
-    PointCloud::from_f64(&points, normals)
+        layout.normals.then(|| values.iter().map(|v| [v[3] as f32, v[4] as f32, v[5] as f32]).collect());
+    let g = layout.geometry();
+    let float = layout.colors_float;
+    let colors = layout.colors.then(|| {
+        values
+            .iter()
+            .map(|v| [channel(v[g], float), channel(v[g + 1], float), channel(v[g + 2], float)])
+            .collect()
+    });
+    PointCloud::from_f64(&points, normals).with_colors(colors)
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -407,7 +454,8 @@ fn read_binary(
     let count = vertex.count;
     let min_stride = vertex.min_stride().max(1);
     let at_most = body.len() / min_stride;
-    let with_normals = layout.targets.len() == 6;
+    let with_normals = layout.normals;
+    let geometry = layout.geometry();
     let types: Vec<Scalar> = layout
         .targets
         .iter()
@@ -442,9 +490,10 @@ fn read_binary(
         };
         let mut points = Vec::with_capacity(count);
         let mut normals = Vec::with_capacity(if with_normals { count } else { 0 });
-        if types.iter().all(|&t| t == Scalar::F32) {
+        let mut colors = Vec::with_capacity(if layout.colors { count } else { 0 });
+        if types.get(..geometry).unwrap_or_default().iter().all(|&t| t == Scalar::F32) {
             // The common case (float coordinates, maybe among other properties): no per-value
-            // type dispatch.
+            // type dispatch for positions and normals.
             let f = |rec: &[u8], o: usize| -> Option<f32> {
                 let b: [u8; 4] = rec.get(o..o.checked_add(4)?)?.try_into().ok()?;
                 Some(if big_endian { f32::from_be_bytes(b) } else { f32::from_le_bytes(b) })
@@ -456,24 +505,38 @@ fn read_binary(
                 }
             };
             let normal_offsets = offsets.get(3..).unwrap_or_default();
+            let float = layout.colors_float;
             for (i, rec) in data.chunks_exact(stride).enumerate() {
                 points.push(f3(rec, &offsets).ok_or_else(|| truncated(i, count, path))?);
                 if with_normals {
                     normals.push(f3(rec, normal_offsets).ok_or_else(|| truncated(i, count, path))?);
                 }
+                if layout.colors {
+                    let mut c: Rgb = [0; 3];
+                    for (j, slot) in c.iter_mut().enumerate() {
+                        let v = read_f64(rec, geometry + j).ok_or_else(|| truncated(i, count, path))?;
+                        *slot = channel(v, float);
+                    }
+                    colors.push(c);
+                }
             }
-            return Ok(PointCloud { points, normals: with_normals.then_some(normals), origin_m: [0.0; 3] });
+            return Ok(PointCloud {
+                points,
+                normals: with_normals.then_some(normals),
+                colors: layout.colors.then_some(colors),
+                origin_m: [0.0; 3],
+            });
         }
         // Other types (double coordinates among them): read as f64, kept precise far from zero.
         let mut values = Vec::with_capacity(count);
         for (i, rec) in data.chunks_exact(stride).enumerate() {
-            let mut v = [0f64; 6];
-            for (k, slot) in v.iter_mut().enumerate().take(if with_normals { 6 } else { 3 }) {
+            let mut v = [0f64; SLOTS];
+            for (k, slot) in v.iter_mut().enumerate().take(layout.targets.len()) {
                 *slot = read_f64(rec, k).ok_or_else(|| truncated(i, count, path))?;
             }
             values.push(v);
         }
-        return Ok(assemble(&values, with_normals));
+        return Ok(assemble(&values, layout));
     }
 
     // Vertices with list properties: walk each one.
@@ -483,7 +546,7 @@ fn read_binary(
     let mut values = Vec::with_capacity(count);
     let mut rest = body;
     for i in 0..count {
-        let mut offsets = [usize::MAX; 6];
+        let mut offsets = [usize::MAX; SLOTS];
         let len = walk_instance(rest, &vertex.props, big_endian, |p, off| {
             for (k, &t) in layout.targets.iter().enumerate() {
                 if t == p
@@ -494,7 +557,7 @@ fn read_binary(
             }
         })
         .ok_or_else(|| truncated(i, count, path))?;
-        let mut v = [0f64; 6];
+        let mut v = [0f64; SLOTS];
         for ((slot, &ty), &off) in v.iter_mut().zip(&types).zip(&offsets) {
             *slot = rest
                 .get(off..)
@@ -504,7 +567,7 @@ fn read_binary(
         values.push(v);
         rest = rest.get(len..).ok_or_else(|| truncated(i, count, path))?;
     }
-    Ok(assemble(&values, with_normals))
+    Ok(assemble(&values, layout))
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -662,7 +725,6 @@ fn read_ascii(
             format!("PLY header declares {count} vertices but the body holds at most {at_most}"),
         ));
     }
-    let with_normals = layout.targets.len() == 6;
     let mut slot_of = vec![usize::MAX; vertex.props.len()];
     for (k, &t) in layout.targets.iter().enumerate() {
         if let Some(s) = slot_of.get_mut(t) {
@@ -672,7 +734,7 @@ fn read_ascii(
     // A moderately short body is read up to where it ends, for an exact message.
     let mut values = Vec::with_capacity(count.min(at_most));
     for i in 0..count {
-        let mut v = [0f64; 6];
+        let mut v = [0f64; SLOTS];
         let start = tokens.next_line().ok_or_else(|| truncated(i, count, path))?;
         for ((name, p), &slot) in vertex.props.iter().zip(&slot_of) {
             match p {
@@ -705,7 +767,7 @@ fn read_ascii(
         check_instance_line(&tokens, start, "vertex", i, path)?;
         values.push(v);
     }
-    Ok(assemble(&values, with_normals))
+    Ok(assemble(&values, layout))
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -714,21 +776,14 @@ fn read_ascii(
 
 /// Encodes a cloud as a binary little-endian PLY: `float x y z` (`double`, with the origin added
 /// back, for a cloud stored relative to a non-zero origin), plus `float nx ny nz` if the cloud has
-/// normals.
+/// normals and `uchar red green blue` if it has colours.
 ///
 /// # Errors
-/// [`Error::InvalidInput`] if the cloud has normals but not one per point.
+/// [`Error::InvalidInput`] if the cloud has normals or colours but not one per point.
 pub fn encode_ply(cloud: &PointCloud) -> Result<Vec<u8>> {
+    super::check_attributes(cloud, "PLY")?;
     let normals = cloud.normals.as_deref();
-    if let Some(n) = normals
-        && n.len() != cloud.points.len()
-    {
-        return Err(Error::InvalidInput(format!(
-            "cannot write PLY: {} normals for {} points",
-            n.len(),
-            cloud.points.len()
-        )));
-    }
+    let colors = cloud.colors.as_deref();
     // Positions relative to a non-zero origin are written as doubles, origin added back.
     let far = cloud.origin_m != [0.0; 3];
     let ty = if far { "double" } else { "float" };
@@ -740,12 +795,17 @@ pub fn encode_ply(cloud: &PointCloud) -> Result<Vec<u8>> {
     if normals.is_some() {
         header.push_str("property float nx\nproperty float ny\nproperty float nz\n");
     }
+    if colors.is_some() {
+        header.push_str("property uchar red\nproperty uchar green\nproperty uchar blue\n");
+    }
     header.push_str("end_header\n");
-    let per_vertex = if far { 24 } else { 12 } + if normals.is_some() { 12 } else { 0 };
+    let per_vertex = if far { 24 } else { 12 }
+        + if normals.is_some() { 12 } else { 0 }
+        + if colors.is_some() { 3 } else { 0 };
     let mut out = Vec::with_capacity(header.len() + per_vertex * cloud.points.len());
     out.extend_from_slice(header.as_bytes());
     let o = cloud.origin_m;
-    let push_point = |out: &mut Vec<u8>, p: &Point| {
+    for (i, p) in cloud.points.iter().enumerate() {
         if far {
             for (c, o) in p.iter().zip(o) {
                 out.extend_from_slice(&(f64::from(*c) + o).to_le_bytes());
@@ -755,33 +815,23 @@ pub fn encode_ply(cloud: &PointCloud) -> Result<Vec<u8>> {
                 out.extend_from_slice(&c.to_le_bytes());
             }
         }
-    };
-    let push = |out: &mut Vec<u8>, p: &Point| {
-        for c in p {
-            out.extend_from_slice(&c.to_le_bytes());
-        }
-    };
-    match normals {
-        Some(n) => {
-            for (p, q) in cloud.points.iter().zip(n) {
-                push_point(&mut out, p);
-                push(&mut out, q);
+        if let Some(n) = normals.and_then(|n| n.get(i)) {
+            for c in n {
+                out.extend_from_slice(&c.to_le_bytes());
             }
         }
-        None => {
-            for p in &cloud.points {
-                push_point(&mut out, p);
-            }
+        if let Some(c) = colors.and_then(|c| c.get(i)) {
+            out.extend_from_slice(c);
         }
     }
     Ok(out)
 }
 
-/// Writes a cloud as a binary little-endian PLY file (`float x y z`, plus `float nx ny nz` if
-/// the cloud has normals), which [`parse_ply`] reads back exactly.
+/// Writes a cloud as a binary little-endian PLY file (see [`encode_ply`]), which [`parse_ply`]
+/// reads back exactly.
 ///
 /// # Errors
-/// [`Error::InvalidInput`] if the cloud has normals but not one per point; [`Error::Io`] if the
+/// [`Error::InvalidInput`] if the cloud has normals or colours but not one per point; [`Error::Io`] if the
 /// file cannot be written.
 pub fn write_ply(path: &Path, cloud: &PointCloud) -> Result<()> {
     let bytes = encode_ply(cloud)?;
