@@ -34,7 +34,7 @@ pub struct Cli {
 pub enum Command {
     /// Register SOURCE onto TARGET and print `target_from_source`.
     #[command(
-        after_help = "Examples:\n  dfc register tests/data/demo/cloud_bin_1.ply tests/data/demo/cloud_bin_0.ply --preset indoor --gt tests/data/demo/gt.txt\n  dfc register scan_a.pcd scan_b.pcd --preset outdoor --output a_aligned.ply --json"
+        after_help = "Examples:\n  dfc register tests/data/demo/cloud_bin_1.ply tests/data/demo/cloud_bin_0.ply --preset indoor --gt tests/data/demo/gt.txt\n  dfc register scan_a.pcd scan_b.pcd --preset outdoor --output a_aligned.ply --json\n  dfc register velodyne/000010.bin velodyne/000000.bin --preset outdoor --output 000010_aligned.pcd\n  dfc register survey_a.laz survey_b.las --preset outdoor\n\nFormats read (by the extension): .ply, .pcd (ascii, binary, binary_compressed), .xyz/.txt, .npy,\n.bin (KITTI velodyne: float32 x y z intensity), .las/.laz. Written (--output): .ply, .pcd."
     )]
     Register(RegisterArgs),
     /// Run every pair of a benchmark manifest and print recall, errors and times.
@@ -95,7 +95,7 @@ pub struct PipelineArgs {
 /// `dfc register`.
 #[derive(Debug, Args)]
 pub struct RegisterArgs {
-    /// The cloud to move (.ply, .pcd, .xyz, .txt, .npy).
+    /// The cloud to move (.ply, .pcd, .xyz, .txt, .npy, .bin (KITTI velodyne), .las, .laz).
     pub source: PathBuf,
     /// The fixed cloud.
     pub target: PathBuf,
@@ -104,8 +104,9 @@ pub struct RegisterArgs {
     /// ransac.
     #[arg(long, value_name = "NAME", value_parser = method)]
     pub method: Option<Method>,
-    /// Write the source, moved into the target frame, to this PLY file.
-    #[arg(long, value_name = "ALIGNED.ply")]
+    /// Write the source, moved into the target frame, to this file: PLY or PCD by the extension
+    /// (.ply, .pcd; another is an error), with the source's normals and colours.
+    #[arg(long, value_name = "ALIGNED.ply|ALIGNED.pcd")]
     pub output: Option<PathBuf>,
     /// Ground truth `target_from_source` (16 numbers, row-major): print RE and TE against it.
     #[arg(long, value_name = "FILE")]
@@ -144,7 +145,7 @@ pub struct EvalArgs {
 /// `dfc multiway`.
 #[derive(Debug, Args)]
 pub struct MultiwayArgs {
-    /// The fragments (.ply, .pcd, .xyz, .txt, .npy), in order; the first defines the world frame.
+    /// The fragments (.ply, .pcd, .xyz, .txt, .npy, .bin, .las, .laz), in order; the first defines the world frame.
     pub clouds: Vec<PathBuf>,
     /// Solver for the pairs: sc2 (the default), geometric, dfc or ransac.
     #[arg(long, value_name = "NAME", value_parser = method)]
@@ -152,8 +153,9 @@ pub struct MultiwayArgs {
     /// Write the poses as a sequence.tsv (name, cloud, world_from_fragment).
     #[arg(long, value_name = "POSES.tsv")]
     pub poses_out: Option<PathBuf>,
-    /// Write every registered fragment, moved into the world frame and voxelised, to this PLY.
-    #[arg(long, value_name = "MAP.ply")]
+    /// Write every registered fragment, moved into the world frame and voxelised, to this PLY or
+    /// PCD (by the extension; colours kept when every fragment has them).
+    #[arg(long, value_name = "MAP.ply|MAP.pcd")]
     pub map_out: Option<PathBuf>,
     /// Ground truth: a sequence.tsv with the same fragments in the same order (or, without
     /// CLOUD arguments, the fragments themselves): print ATE and rotation errors against it.

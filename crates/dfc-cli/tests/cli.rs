@@ -506,3 +506,115 @@ fn eval_refuses_manifests_it_cannot_run() {
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("every fragment pair of the gt.log is missing"), "{}", stderr(&o));
 }
+
+/// Issue 17, formats: `--output` writes PLY or PCD by its extension, with the source's normals
+/// and colours moved along; an unknown extension is refused before any work.
+#[test]
+fn output_format_by_extension_keeps_normals_and_colours() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut source = dfc_core::io::read_cloud(data("demo/cloud_bin_1.ply")).unwrap();
+    let n = source.len();
+    source.normals =
+        Some((0..n).map(|i| if i % 2 == 0 { [0.0, 0.0, 1.0] } else { [0.6, 0.8, 0.0] }).collect());
+    source.colors = Some((0..n).map(|i| [(i % 256) as u8, (i / 256 % 256) as u8, 42]).collect());
+    let src = dir.path().join("coloured.ply");
+    dfc_core::io::write_cloud(&src, &source).unwrap();
+    let (src, tgt) = (src.display().to_string(), data("demo/cloud_bin_0.ply"));
+    for ext in ["pcd", "ply", "PCD"] {
+        let out = dir.path().join(format!("aligned.{ext}"));
+        let o =
+            dfc(&["register", &src, &tgt, "--preset", "indoor", "--json", "--output", out.to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+        let bytes = std::fs::read(&out).unwrap();
+        let magic: &[u8] = if ext.eq_ignore_ascii_case("pcd") { b"# .PCD" } else { b"ply\n" };
+        assert!(bytes.starts_with(magic), "{ext}: {:?}", &bytes[..8]);
+        let t = record(&o, "registration")["target_from_source"].clone();
+        let t: Vec<Vec<f64>> = serde_json::from_value(t).unwrap();
+        let aligned = dfc_core::io::read_cloud(&out).unwrap();
+        assert_eq!(aligned.colors, source.colors, "{ext}");
+        for (i, (p, q)) in source.points.iter().zip(&aligned.points).enumerate().step_by(997) {
+            let moved: Vec<f64> =
+                (0..3).map(|r| (0..3).map(|c| t[r][c] * f64::from(p[c])).sum::<f64>() + t[r][3]).collect();
+            assert!((0..3).all(|k| (moved[k] - f64::from(q[k])).abs() < 1e-5), "{ext} point {i}");
+            let (a, b) = (source.normals.as_ref().unwrap()[i], aligned.normals.as_ref().unwrap()[i]);
+            let rotated: Vec<f64> = (0..3).map(|r| (0..3).map(|c| t[r][c] * f64::from(a[c])).sum()).collect();
+            assert!((0..3).all(|k| (rotated[k] - f64::from(b[k])).abs() < 1e-5), "{ext} normal {i}");
+        }
+    }
+    for name in ["aligned.xyz", "aligned"] {
+        let out = dir.path().join(name);
+        let o = dfc(&["register", &src, &tgt, "--preset", "indoor", "--output", out.to_str().unwrap()]);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert!(err.contains("cannot write a point cloud as") && err.contains(name), "{err}");
+        assert!(err.contains(".ply, .pcd") && !err.contains("panicked"), "{err}");
+        assert!(!out.exists());
+    }
+    let o = dfc(&["multiway", &src, &tgt, "--preset", "indoor", "--map-out", "map.obj"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("`.obj`"), "{}", stderr(&o));
+}
+
+/// Issue 17, formats: the new readers' bad input exits 2 with the file named.
+#[test]
+fn new_formats_bad_input_exits_2_with_the_file_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let good = data("demo/cloud_bin_0.ply");
+    let scan = std::fs::read(data("formats/kitti_000000_cut.bin")).unwrap();
+    let laz = std::fs::read(data("formats/laspy_utm.laz")).unwrap();
+    let las = std::fs::read(data("formats/laspy_utm.las")).unwrap();
+    let pcd = std::fs::read(data("formats/open3d_compressed.pcd")).unwrap();
+    let cases: Vec<(String, &str)> = vec![
+        (write(d, "cut.bin", &scan[..100]), "16-byte records"),
+        (write(d, "empty.bin", b""), "no points"),
+        (write(d, "half.laz", &laz[..laz.len() / 2]), "cannot read LAS/LAZ"),
+        (write(d, "short.las", &las[..las.len() - 260]), "declares 1029 points but the file holds 1019"),
+        (write(d, "text.las", b"x y z\n1 2 3\n"), "cannot read LAS/LAZ"),
+        (write(d, "cut.pcd", &pcd[..pcd.len() - 1000]), "compressed bytes but holds"),
+    ];
+    for (path, needle) in &cases {
+        let o = dfc(&["register", path, &good, "--preset", "indoor"]);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{path}: {err}");
+        assert!(err.contains(needle), "{path}: expected `{needle}` in: {err}");
+        assert!(!err.contains("panicked"), "{path}: {err}");
+        let name = Path::new(path).file_name().unwrap().to_str().unwrap();
+        assert!(err.contains(name), "{path}: the message must name the file: {err}");
+    }
+}
+
+/// Issue 17, formats: a KITTI velodyne `.bin` and a LAZ file register like any other cloud, the
+/// LAZ one's survey coordinates kept (the source is the target moved by a known transform).
+#[test]
+fn kitti_bin_and_laz_register() {
+    let dir = tempfile::tempdir().unwrap();
+    let scan = data("formats/kitti_000000_cut.bin");
+    let laz = data("formats/laspy_utm.laz");
+    for (what, target) in [("kitti", scan), ("laz", laz)] {
+        let cloud = dfc_core::io::read_cloud(&target).unwrap();
+        // Rotate 10 degrees about z around the first point and shift 1 m: p' = R (p - c) + c + d.
+        let (s, c) = 10f64.to_radians().sin_cos();
+        let c0 = cloud.coordinates_m().next().unwrap();
+        let moved: Vec<[f64; 3]> = cloud
+            .coordinates_m()
+            .map(|p| {
+                let (x, y) = (p[0] - c0[0], p[1] - c0[1]);
+                [c * x - s * y + c0[0] + 1.0, s * x + c * y + c0[1], p[2]]
+            })
+            .collect();
+        let src = dir.path().join(format!("{what}_moved.ply"));
+        dfc_core::io::write_cloud(&src, &dfc_core::PointCloud::from_f64(&moved, None)).unwrap();
+        let o = dfc(&["register", src.to_str().unwrap(), &target, "--preset", "outdoor", "--json"]);
+        assert!(matches!(o.status.code(), Some(0 | 1)), "{what}: {}", stderr(&o));
+        let v = record(&o, "registration");
+        let t: Vec<Vec<f64>> = serde_json::from_value(v["target_from_source"].clone()).unwrap();
+        // The truth is the inverse: the yaw is -10 degrees.
+        let yaw = t[1][0].atan2(t[0][0]).to_degrees();
+        assert!((yaw + 10.0).abs() < 1.0, "{what}: yaw {yaw}: {v}");
+        let back: Vec<f64> =
+            (0..3).map(|r| (0..3).map(|k| t[r][k] * moved[0][k]).sum::<f64>() + t[r][3]).collect();
+        let err = (0..3).map(|k| (back[k] - c0[k]).powi(2)).sum::<f64>().sqrt();
+        assert!(err < 0.3, "{what}: the first point lands {err} m from where it belongs: {v}");
+    }
+}

@@ -24,6 +24,9 @@ pub fn run(cli: &Cli, args: &MultiwayArgs) -> Result<u8> {
     let mut config = super::build_config(cli, &args.pipeline)?;
     super::apply_method(&mut config, args.method, &args.pipeline)?;
     let gt = args.gt.as_deref().map(read_sequence_tsv).transpose()?;
+    if let Some(out) = &args.map_out {
+        dfc_core::io::check_output_path(out)?;
+    }
     let (paths, names): (Vec<PathBuf>, Vec<String>) = match (&gt, args.clouds.is_empty()) {
         (Some(seq), true) => {
             (seq.iter().map(|f| f.cloud.clone()).collect(), seq.iter().map(|f| f.name.clone()).collect())
@@ -97,8 +100,14 @@ pub fn run(cli: &Cli, args: &MultiwayArgs) -> Result<u8> {
             .filter(|(_, ok)| **ok)
             .flat_map(|((c, t), _)| c.coordinates_m().map(move |p| t.apply_f64(p)))
             .collect();
-        let map = dfc_core::geometry::voxel_down(&PointCloud::from_f64(&points, None), m.voxel_size_m)?;
-        dfc_core::io::write_ply(out, &map)?;
+        // Colours are kept when every fragment in the map has them.
+        let kept: Vec<&PointCloud> =
+            clouds.iter().zip(&m.registered).filter(|(_, ok)| **ok).map(|(c, _)| c).collect();
+        let colors =
+            kept.iter().map(|c| c.colors.as_deref()).collect::<Option<Vec<_>>>().map(|all| all.concat());
+        let map = PointCloud::from_f64(&points, None).with_colors(colors);
+        let map = dfc_core::geometry::voxel_down(&map, m.voxel_size_m)?;
+        dfc_core::io::write_cloud(out, &map)?;
     }
 
     let error = gt.as_ref().and_then(|seq| {

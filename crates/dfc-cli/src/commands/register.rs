@@ -37,6 +37,10 @@ pub fn run(cli: &Cli, args: &RegisterArgs) -> Result<u8> {
     let mut config = super::build_config(cli, &args.pipeline)?;
     super::apply_method(&mut config, args.method, &args.pipeline)?;
     let gt = args.gt.as_deref().map(read_gt).transpose()?;
+    if let Some(out) = &args.output {
+        // Before any work: an extension no writer knows would otherwise fail at the end.
+        dfc_core::io::check_output_path(out)?;
+    }
     let registrar = Registrar::new(config)?;
     let t = Instant::now();
     let (source, target) =
@@ -52,8 +56,8 @@ pub fn run(cli: &Cli, args: &RegisterArgs) -> Result<u8> {
             source.coordinates_m().map(|p| r.target_from_source.apply_f64(p)).collect();
         let normals =
             source.normals.as_ref().map(|n| n.iter().map(|v| r.target_from_source.rotate(*v)).collect());
-        let moved = PointCloud::from_f64(&world, normals);
-        dfc_core::io::write_ply(out, &moved)?;
+        let moved = PointCloud::from_f64(&world, normals).with_colors(source.colors.clone());
+        dfc_core::io::write_cloud(out, &moved)?;
     }
     if let Some(out) = &args.save_correspondences {
         let c = &r.correspondences;
