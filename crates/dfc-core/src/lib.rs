@@ -46,6 +46,7 @@
 //! assert!(err.rotation_deg < 2.0 && err.translation_m < 0.05);
 //! ```
 
+pub mod batch;
 pub mod cloud;
 pub mod config;
 pub mod error;

@@ -800,11 +800,21 @@ pub(crate) fn working_origin(reference: &PointCloud, clouds: &[&PointCloud]) -> 
     if reference.points.is_empty() {
         return zero; // refused later, with its own message
     }
-    let c = crate::geometry::normals::centroid(&reference.points);
-    let o = reference.origin_m;
-    let w = [o[0] + c[0], o[1] + c[1], o[2] + c[2]];
-    if clouds.iter().all(|c| c.origin_m == zero) && w.iter().all(|v| v.abs() <= FAR_FROM_ZERO_M) {
-        zero
+    working_origin_of(world_centroid(reference), clouds.iter().all(|c| c.origin_m == zero))
+}
+
+/// A cloud's centroid in its own (f64) coordinates.
+pub(crate) fn world_centroid(cloud: &PointCloud) -> [f64; 3] {
+    let c = crate::geometry::normals::centroid(&cloud.points);
+    let o = cloud.origin_m;
+    [o[0] + c[0], o[1] + c[1], o[2] + c[2]]
+}
+
+/// [`working_origin`] from the reference cloud's [`world_centroid`] `w` and whether every cloud's
+/// `origin_m` is zero (what batch registration keeps of a cloud it has dropped).
+pub(crate) fn working_origin_of(w: [f64; 3], origins_zero: bool) -> [f64; 3] {
+    if origins_zero && w.iter().all(|v| v.abs() <= FAR_FROM_ZERO_M) {
+        [0.0; 3]
     } else {
         w.map(|v| v.round() + 0.0) // + 0.0: no -0 in the report
     }

@@ -283,6 +283,164 @@ pub fn read_manifest(path: &Path, fragments: Option<&Path>) -> Result<Vec<PairSp
     }
 }
 
+/// One pair of a batch manifest ([`read_batch_manifest`]): the cloud to move, the fixed cloud,
+/// and what the manifest says about them beyond that (each column but `name`, `source` and
+/// `target` is optional).
+#[derive(Debug, Clone, PartialEq)]
+pub struct BatchPairSpec {
+    /// Unique name (the key that a resumed batch run looks its results up by).
+    pub name: String,
+    /// Dataset label (`dataset` column).
+    pub dataset: Option<String>,
+    /// The cloud to move.
+    pub source: PathBuf,
+    /// The fixed cloud.
+    pub target: PathBuf,
+    /// The voxel size for this pair, metres (`voxel_m` column).
+    pub voxel_m: Option<f64>,
+    /// Success threshold on rotation error, degrees (`re_max_deg` column).
+    pub re_max_deg: Option<f64>,
+    /// Success threshold on translation error, metres (`te_max_m` column).
+    pub te_max_m: Option<f64>,
+    /// Ground truth (`target_from_source` column).
+    pub target_from_source: Option<Transform>,
+}
+
+impl From<PairSpec> for BatchPairSpec {
+    fn from(p: PairSpec) -> Self {
+        Self {
+            name: p.name,
+            dataset: Some(p.dataset),
+            source: p.source,
+            target: p.target,
+            voxel_m: Some(p.voxel_m),
+            re_max_deg: Some(p.re_max_deg),
+            te_max_m: Some(p.te_max_m),
+            target_from_source: Some(p.target_from_source),
+        }
+    }
+}
+
+/// The columns of a batch manifest: the three it must have, then the optional ones.
+pub const BATCH_REQUIRED_COLUMNS: [&str; 3] = ["name", "source", "target"];
+/// The optional columns of a batch manifest (those of [`PAIRS_HEADER`] beyond the required ones).
+pub const BATCH_OPTIONAL_COLUMNS: [&str; 5] =
+    ["dataset", "re_max_deg", "te_max_m", "voxel_m", "target_from_source"];
+
+/// Reads a `pairs.tsv` whose header names its columns in any order: `name`, `source` and
+/// `target` are required, `dataset`, `re_max_deg`, `te_max_m`, `voxel_m` and
+/// `target_from_source` optional (a full [`PAIRS_HEADER`] manifest is one). Paths are relative to
+/// the manifest's folder; rows are checked as [`read_pairs_tsv`] checks them.
+///
+/// # Errors
+/// [`Error::Io`] if it cannot be read, [`Error::Format`] for a header without a required column
+/// or with an unknown or repeated one, and naming the line of a malformed row.
+pub fn read_pairs_tsv_columns(path: &Path) -> Result<Vec<BatchPairSpec>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let base = path.parent().unwrap_or_else(|| Path::new("."));
+    let mut lines = text.lines().enumerate();
+    let header: Vec<&str> =
+        lines.next().map(|(_, l)| l.split('\t').map(str::trim).collect()).unwrap_or_default();
+    let known = || BATCH_REQUIRED_COLUMNS.iter().chain(&BATCH_OPTIONAL_COLUMNS);
+    let mut column = std::collections::HashMap::new();
+    for (k, &name) in header.iter().enumerate() {
+        if !known().any(|c| *c == name) {
+            let list = known().copied().collect::<Vec<_>>().join(" ");
+            return Err(Error::format(
+                path,
+                format!(
+                    "line 1: unknown column `{name}` (the header names tab-separated columns among `{list}`)"
+                ),
+            ));
+        }
+        if column.insert(name, k).is_some() {
+            return Err(Error::format(path, format!("line 1: column `{name}` appears twice")));
+        }
+    }
+    if let Some(missing) = BATCH_REQUIRED_COLUMNS.iter().find(|c| !column.contains_key(*c)) {
+        return Err(Error::format(
+            path,
+            format!(
+                "line 1: the header has no `{missing}` column (needed: `name`, `source` and `target`, tab-separated)"
+            ),
+        ));
+    }
+    let mut pairs = Vec::new();
+    let mut seen = std::collections::HashMap::new();
+    for (i, line) in lines {
+        let n = i + 1;
+        if line.trim().is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let f: Vec<&str> = line.split('\t').map(str::trim).collect();
+        if f.len() != header.len() {
+            return Err(Error::format(
+                path,
+                format!("line {n}: {} tab-separated fields, expected {}", f.len(), header.len()),
+            ));
+        }
+        let get = |c: &str| column.get(c).map(|&k| f[k]);
+        let name = get("name").unwrap_or_default().to_string();
+        if name.is_empty() {
+            return Err(Error::format(path, format!("line {n}: the pair has no name")));
+        }
+        if let Some(first) = seen.insert(name.clone(), n) {
+            return Err(Error::format(path, format!("line {n}: pair `{name}` is already on line {first}")));
+        }
+        let file = |c: &str| -> Result<PathBuf> {
+            match get(c) {
+                Some(v) if !v.is_empty() => Ok(base.join(v)),
+                _ => Err(Error::format(path, format!("line {n}: pair `{name}` has no `{c}` cloud"))),
+            }
+        };
+        let positive = |c: &str| -> Result<Option<f64>> {
+            get(c)
+                .map(|text| {
+                    let v = parse_f64(text, c, n, path)?;
+                    if v > 0.0 {
+                        Ok(v)
+                    } else {
+                        Err(Error::format(
+                            path,
+                            format!("line {n}: `{c}` must be a positive number, got {v}"),
+                        ))
+                    }
+                })
+                .transpose()
+        };
+        pairs.push(BatchPairSpec {
+            source: file("source")?,
+            target: file("target")?,
+            dataset: get("dataset").map(str::to_string),
+            voxel_m: positive("voxel_m")?,
+            re_max_deg: positive("re_max_deg")?,
+            te_max_m: positive("te_max_m")?,
+            target_from_source: get("target_from_source").map(|t| parse_matrix(t, n, path)).transpose()?,
+            name,
+        });
+    }
+    Ok(pairs)
+}
+
+/// Reads the manifest of a batch run: a `pairs.tsv` with the columns of
+/// [`read_pairs_tsv_columns`] (ground truth optional), a 3DMatch `gt.log` (fragments beside it,
+/// or in `fragments`), or a folder holding either.
+///
+/// # Errors
+/// As the readers, or [`Error::Format`] when a folder holds neither file.
+pub fn read_batch_manifest(path: &Path, fragments: Option<&Path>) -> Result<Vec<BatchPairSpec>> {
+    let file = if path.is_dir() && path.join("pairs.tsv").is_file() {
+        path.join("pairs.tsv")
+    } else {
+        path.to_path_buf()
+    };
+    if file.is_dir() || file.extension().is_some_and(|e| e == "log") {
+        Ok(read_manifest(&file, fragments)?.into_iter().map(BatchPairSpec::from).collect())
+    } else {
+        read_pairs_tsv_columns(&file)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -345,6 +503,52 @@ mod tests {
             std::fs::write(&p, format!("{PAIRS_HEADER}\n{rows}")).unwrap();
             let err = read_pairs_tsv(&p).unwrap_err().to_string();
             assert!(err.contains(want) && err.contains("pairs.tsv"), "{rows}: {err}");
+        }
+    }
+
+    #[test]
+    fn batch_manifests_name_their_columns() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("pairs.tsv");
+        let id = "1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1";
+        // Columns in any order, only name, source and target required.
+        std::fs::write(&p, "target\tname\tsource\nt.ply\ta\ts.ply\n# a comment\n\nu.ply\tb\ts.ply\n")
+            .unwrap();
+        let pairs = read_batch_manifest(&p, None).unwrap();
+        assert_eq!(pairs.len(), 2);
+        assert_eq!((pairs[0].name.as_str(), pairs[1].name.as_str()), ("a", "b"));
+        assert_eq!(pairs[0].source, dir.path().join("s.ply"));
+        assert_eq!(pairs[1].target, dir.path().join("u.ply"));
+        assert!(
+            pairs[0].target_from_source.is_none() && pairs[0].voxel_m.is_none() && pairs[0].dataset.is_none()
+        );
+        // A full pairs.tsv reads as read_pairs_tsv reads it.
+        std::fs::write(&p, format!("{PAIRS_HEADER}\na\t3dmatch\ts.ply\tt.ply\t15\t0.3\t0.05\t{id}\n"))
+            .unwrap();
+        let full = read_pairs_tsv(&p).unwrap().into_iter().map(BatchPairSpec::from).collect::<Vec<_>>();
+        assert_eq!(read_batch_manifest(dir.path(), None).unwrap(), full);
+        for (text, want) in [
+            ("name\tsource\na\ts.ply\n".to_string(), "line 1: the header has no `target` column"),
+            ("name\tsource\ttarget\tvoxel\na\ts\tt\t1\n".to_string(), "line 1: unknown column `voxel`"),
+            ("name\tsource\ttarget\tname\na\ts\tt\ta\n".to_string(), "line 1: column `name` appears twice"),
+            ("name\tsource\ttarget\na\ts\n".to_string(), "line 2: 2 tab-separated fields, expected 3"),
+            ("name\tsource\ttarget\na\ts\t\n".to_string(), "line 2: pair `a` has no `target` cloud"),
+            ("name\tsource\ttarget\na\ts\tt\na\ts\tt\n".to_string(), "line 3: pair `a` is already on line 2"),
+            (
+                "name\tsource\ttarget\tvoxel_m\na\ts\tt\t-1\n".to_string(),
+                "line 2: `voxel_m` must be a positive",
+            ),
+            (
+                format!(
+                    "name\tsource\ttarget\ttarget_from_source\na\ts\tt\t{}\n",
+                    "2 0 0 0 0 2 0 0 0 0 2 0 0 0 0 1"
+                ),
+                "line 2: `target_from_source` is not a rigid transform",
+            ),
+        ] {
+            std::fs::write(&p, &text).unwrap();
+            let err = read_batch_manifest(&p, None).unwrap_err().to_string();
+            assert!(err.contains(want) && err.contains("pairs.tsv"), "{text}: {err}");
         }
     }
 
