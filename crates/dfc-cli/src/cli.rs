@@ -42,6 +42,12 @@ pub enum Command {
         after_help = "Examples:\n  dfc eval tests/data/demo/pairs.tsv\n  dfc eval ../shared/data/real/pairs.tsv --methods geometric,ransac\n  dfc eval 3DMatch/7-scenes-redkitchen/gt.log --fragments fragments/7-scenes-redkitchen --json"
     )]
     Eval(EvalArgs),
+    /// Register every pair of a manifest (ground truth optional), each cloud described once,
+    /// pairs in parallel: one JSON Lines record per pair, resumable with --out.
+    #[command(
+        after_help = "Examples:\n  dfc batch tests/data/demo/pairs.tsv --out results.jsonl\n  dfc batch pairs.tsv --preset indoor --method sc2 --threads 8 --out results.jsonl --json\n\nA pair record (type pair) holds the pair's name, dataset, source and target, the fields of\ndfc register --json (target_from_source, verified, timings_ms, ...), and, when the manifest has\nground truth, success and gt as dfc eval writes them (null without). Records are in manifest\norder and do not depend on --threads. A pair that cannot be registered gets an error record\n(type error) and the exit code is 2; with --out a new run skips the pairs that have a pair\nrecord and retries the others."
+    )]
+    Batch(crate::commands::batch::BatchArgs),
     /// Register many fragments of one scene into the first one's frame (pairwise registration
     /// of every pair, then a robust pose graph) and write the poses.
     #[command(

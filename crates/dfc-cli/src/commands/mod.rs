@@ -1,6 +1,7 @@
 //! One module per subcommand, and the configuration layering they share:
 //! defaults <- preset <- config file <- flags.
 
+pub mod batch;
 mod eval;
 mod multiway;
 mod register;
@@ -26,6 +27,7 @@ pub fn run(cli: &Cli) -> Result<u8> {
     match &cli.command {
         Command::Register(args) => register::run(cli, args),
         Command::Eval(args) => eval::run(cli, args),
+        Command::Batch(args) => batch::run(cli, args),
         Command::Multiway(args) => multiway::run(cli, args),
         Command::Solve(args) => solve::run(cli, args),
         Command::Synth(args) => synth::run(cli, args),
