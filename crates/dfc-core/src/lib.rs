@@ -17,6 +17,8 @@
 //! 7. [`refine::icp()`]: point-to-plane (or point-to-point) ICP from the solver's pose.
 //! 8. [`metrics`]: rotation / translation errors and registration recall against ground truth.
 //!
+//! [`render`] draws a result as a picture (three orthographic views, before and after).
+//!
 //! [`report`] is the output schema of the results (the CLI's `--json`, the Python `to_dict()`).
 //!
 //! # Examples
@@ -58,6 +60,7 @@ pub mod model;
 pub mod multiway;
 pub mod pipeline;
 pub mod refine;
+pub mod render;
 pub mod report;
 pub mod simd;
 pub mod solver;
