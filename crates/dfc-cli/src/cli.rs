@@ -34,12 +34,12 @@ pub struct Cli {
 pub enum Command {
     /// Register SOURCE onto TARGET and print `target_from_source`.
     #[command(
-        after_help = "Examples:\n  dfc register tests/data/demo/cloud_bin_1.ply tests/data/demo/cloud_bin_0.ply --preset indoor --gt tests/data/demo/gt.txt\n  dfc register scan_a.pcd scan_b.pcd --preset outdoor --output a_aligned.ply --json"
+        after_help = "Examples:\n  dfc register tests/data/demo/cloud_bin_1.ply tests/data/demo/cloud_bin_0.ply --preset indoor --gt tests/data/demo/gt.txt\n  dfc register scan_a.pcd scan_b.pcd --preset outdoor --output a_aligned.ply --json\n  dfc register tests/data/demo/cloud_bin_1.ply tests/data/demo/cloud_bin_0.ply --preset indoor --render result.png"
     )]
     Register(RegisterArgs),
     /// Run every pair of a benchmark manifest and print recall, errors and times.
     #[command(
-        after_help = "Examples:\n  dfc eval tests/data/demo/pairs.tsv\n  dfc eval ../shared/data/real/pairs.tsv --methods geometric,ransac\n  dfc eval 3DMatch/7-scenes-redkitchen/gt.log --fragments fragments/7-scenes-redkitchen --json"
+        after_help = "Examples:\n  dfc eval tests/data/demo/pairs.tsv\n  dfc eval ../shared/data/real/pairs.tsv --methods geometric,ransac\n  dfc eval tests/data/demo/pairs.tsv --render-dir pictures\n  dfc eval 3DMatch/7-scenes-redkitchen/gt.log --fragments fragments/7-scenes-redkitchen --json"
     )]
     Eval(EvalArgs),
     /// Register many fragments of one scene into the first one's frame (pairwise registration
@@ -114,6 +114,11 @@ pub struct RegisterArgs {
     /// target xyz), for `dfc solve`, other tools, or training.
     #[arg(long, value_name = "FILE.npy")]
     pub save_correspondences: Option<PathBuf>,
+    /// Write a picture of the result to this PNG: source (amber) and target (blue) before and
+    /// after alignment, in three orthographic views (top, front, side), with the inlier
+    /// correspondences as green lines.
+    #[arg(long, value_name = "FILE.png")]
+    pub render: Option<PathBuf>,
     /// Pipeline options.
     #[command(flatten)]
     pub pipeline: PipelineArgs,
@@ -136,6 +141,10 @@ pub struct EvalArgs {
     /// Only the first N pairs.
     #[arg(long, value_name = "N")]
     pub limit: Option<usize>,
+    /// Write one picture per pair and method into DIR (created): NAME_METHOD.png, as
+    /// `dfc register --render` draws it.
+    #[arg(long, value_name = "DIR")]
+    pub render_dir: Option<PathBuf>,
     /// Pipeline options (the manifest's voxel_m is used unless --voxel-size-m is given).
     #[command(flatten)]
     pub pipeline: PipelineArgs,

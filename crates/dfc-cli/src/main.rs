@@ -3,6 +3,7 @@
 mod cli;
 mod commands;
 mod output;
+mod picture;
 
 use std::process::ExitCode;
 

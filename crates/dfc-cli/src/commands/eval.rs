@@ -98,6 +98,10 @@ pub fn run(cli: &Cli, args: &EvalArgs) -> Result<u8> {
     if let Some(n) = args.limit {
         pairs.truncate(n);
     }
+    if let Some(dir) = &args.render_dir {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create the picture folder {}", dir.display()))?;
+    }
     let total = (pairs.len() * methods.len()) as u64;
     let bar = ProgressBar::with_draw_target(
         Some(total),
@@ -143,6 +147,19 @@ pub fn run(cli: &Cli, args: &EvalArgs) -> Result<u8> {
             let e = PoseError { rotation_deg: gt.re_deg, translation_m: gt.te_m };
             let success = e.success(p.re_max_deg, p.te_max_m);
             let time_ms = r.timings.total_ms;
+            if let Some(dir) = &args.render_dir {
+                let title = format!(
+                    "{} ({}): {}, {}, RE {:.2} deg, TE {:.3} m",
+                    p.name,
+                    p.dataset,
+                    crate::picture::summary(&r),
+                    if success { "a success" } else { "a failure" },
+                    e.rotation_deg,
+                    e.translation_m
+                );
+                let path = crate::picture::pair_path(dir, &p.name, name);
+                crate::picture::write(&path, &source, &target, &r, title)?;
+            }
             if cli.json {
                 let data = PairData {
                     name: p.name.clone(),

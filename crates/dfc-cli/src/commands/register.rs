@@ -37,6 +37,9 @@ pub fn run(cli: &Cli, args: &RegisterArgs) -> Result<u8> {
     let mut config = super::build_config(cli, &args.pipeline)?;
     super::apply_method(&mut config, args.method, &args.pipeline)?;
     let gt = args.gt.as_deref().map(read_gt).transpose()?;
+    if let Some(path) = &args.render {
+        crate::picture::check_path(path)?;
+    }
     let registrar = Registrar::new(config)?;
     let t = Instant::now();
     let (source, target) =
@@ -63,6 +66,17 @@ pub fn run(cli: &Cli, args: &RegisterArgs) -> Result<u8> {
             .with_context(|| format!("cannot write the correspondences to {}", out.display()))?;
     }
     let gt = gt.map(|g| GroundTruthReport::new(&r, &g));
+    if let Some(path) = &args.render {
+        let errors =
+            gt.as_ref().map_or_else(String::new, |e| format!(", RE {:.2} deg, TE {:.3} m", e.re_deg, e.te_m));
+        let title = format!(
+            "{} onto {}: {}{errors}",
+            crate::picture::file_label(&args.source),
+            crate::picture::file_label(&args.target),
+            crate::picture::summary(&r)
+        );
+        crate::picture::write(path, &source, &target, &r, title)?;
+    }
     if cli.json {
         let data = RegisterData {
             registration: RegistrationReport::new(&r, Some(load_ms)),
