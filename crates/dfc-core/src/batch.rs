@@ -215,6 +215,9 @@ fn duplicate(e: &Error) -> Error {
         },
         Error::Format { path, message } => Error::Format { path: path.clone(), message: message.clone() },
         Error::UnknownFormat { path } => Error::UnknownFormat { path: path.clone() },
+        Error::UnknownOutputFormat { path, extension } => {
+            Error::UnknownOutputFormat { path: path.clone(), extension: extension.clone() }
+        }
         Error::InvalidInput(m) => Error::InvalidInput(m.clone()),
         Error::Config(m) => Error::Config(m.clone()),
         Error::Model { path, message } => Error::Model { path: path.clone(), message: message.clone() },
