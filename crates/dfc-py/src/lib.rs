@@ -23,6 +23,7 @@
 mod config;
 mod convert;
 mod error;
+mod formats;
 mod multiway;
 mod pool;
 mod registration;
@@ -261,9 +262,10 @@ fn read_ply(py: Python<'_>, path: PathBuf) -> PyResult<Bound<'_, PyAny>> {
     cloud_out(py, &cloud)
 }
 
-/// Reads a point cloud (PLY, PCD, XYZ/TXT or NPY, chosen by the extension) as an (N, 3) float32
-/// array (float64 for coordinates farther than 1 km from zero, which float32 would round). Raises
-/// OSError for a file that cannot be read or is not a valid point cloud.
+/// Reads a point cloud (PLY, PCD (ascii, binary, binary_compressed), XYZ/TXT, NPY, KITTI velodyne
+/// .bin, LAS or LAZ, chosen by the extension) as an (N, 3) float32 array (float64 for
+/// coordinates farther than 1 km from zero, which float32 would round, as in most LAS files).
+/// Raises OSError for a file that cannot be read or is not a valid point cloud.
 #[pyfunction]
 fn read_cloud(py: Python<'_>, path: PathBuf) -> PyResult<Bound<'_, PyAny>> {
     let cloud =
@@ -315,5 +317,6 @@ fn _dfc(m: &Bound<'_, PyModule>) -> PyResult<()> {
     // Internal, so kept out of `__all__` (which `add_function` extends).
     m.setattr("_after_fork_in_child", wrap_pyfunction!(pool::after_fork_in_child, m)?)?;
     stages::add(m)?;
+    formats::add(m)?;
     Ok(())
 }

@@ -106,7 +106,7 @@ def test_malformed_files_are_os_errors(tmp_path):
     bad.write_bytes(b"ply\nformat ascii 1.0\nelement vertex 3\n")
     with pytest.raises(OSError, match="bad.ply"):
         dfc.read_ply(bad)
-    unknown = tmp_path / "cloud.las"
+    unknown = tmp_path / "cloud.e57"
     unknown.write_bytes(b"\0" * 16)
     with pytest.raises(OSError, match="unknown point-cloud format"):
         dfc.read_cloud(unknown)

@@ -42,6 +42,7 @@ from dfc._dfc import (
     register_correspondences,
     register_multiway,
     voxel_down,
+    write_cloud,
     write_ply,
 )
 from dfc._dfc import _after_fork_in_child
@@ -68,5 +69,6 @@ __all__ = [
     "register_correspondences",
     "register_multiway",
     "voxel_down",
+    "write_cloud",
     "write_ply",
 ]

@@ -43,6 +43,7 @@ __all__ = [
     "read_ply",
     "read_cloud",
     "write_ply",
+    "write_cloud",
     "voxel_down",
     "estimate_normals",
     "fpfh",
@@ -287,6 +288,13 @@ def register_multiway(
 def read_ply(path: _Path) -> npt.NDArray[np.float32] | npt.NDArray[np.float64]: ...
 def read_cloud(path: _Path) -> npt.NDArray[np.float32] | npt.NDArray[np.float64]: ...
 def write_ply(path: _Path, points: _Points, *, normals: Optional[_Points] = None) -> None: ...
+def write_cloud(
+    path: _Path,
+    points: _Points,
+    *,
+    normals: Optional[_Points] = None,
+    colors: Optional[npt.ArrayLike] = None,
+) -> None: ...
 def voxel_down(points: _Points, voxel_size_m: float) -> npt.NDArray[np.float32]: ...
 def estimate_normals(
     points: _Points,
