@@ -43,6 +43,7 @@ __all__ = [
     "read_ply",
     "read_cloud",
     "write_ply",
+    "write_cloud",
     "voxel_down",
     "estimate_normals",
     "fpfh",
@@ -406,13 +407,25 @@ def read_ply(path: _Path) -> npt.NDArray[np.float32] | npt.NDArray[np.float64]:
     for coordinates farther than 1 km from zero, which float32 would round). Raises OSError for a
     file that cannot be read or is not a valid point cloud."""
 def read_cloud(path: _Path) -> npt.NDArray[np.float32] | npt.NDArray[np.float64]:
-    """Reads a point cloud (PLY, PCD, XYZ/TXT or NPY, chosen by the extension) as an (N, 3) float32
+    """Reads a point cloud (PLY, PCD, XYZ/TXT, NPY, KITTI .bin or LAS/LAZ, chosen by the extension) as an (N, 3) float32
     array (float64 for coordinates farther than 1 km from zero, which float32 would round).
     Raises OSError for a file that cannot be read or is not a valid point cloud."""
 def write_ply(path: _Path, points: _Points, *, normals: Optional[_Points] = None) -> None:
     """Writes ``points`` ((N, 3) floats; optionally ``normals`` of the same shape) as a binary PLY
     file (doubles for coordinates farther than 1 km from zero). Raises OSError if the file cannot
     be written."""
+def write_cloud(
+    path: _Path,
+    points: _Points,
+    *,
+    normals: Optional[_Points] = None,
+    colors: Optional[npt.ArrayLike] = None,
+) -> None:
+    """Writes ``points`` ((N, 3) floats) as a PLY or PCD file, chosen by the extension (.ply,
+    .pcd), with optional ``normals`` ((N, 3) floats) and ``colors`` ((N, 3): integers 0-255, or
+    floats 0-1 as Open3D keeps them). Float64 coordinates far from zero are written as doubles.
+    Raises ValueError for bad arrays and OSError for another extension or a file that cannot be
+    written."""
 def voxel_down(points: _Points, voxel_size_m: float) -> npt.NDArray[np.float32]:
     """Downsamples ``points`` ((N, 3) floats) to one point (the centroid) per occupied voxel of edge
     ``voxel_size_m`` metres; returns (M, 3) float32, sorted by voxel."""
