@@ -71,38 +71,8 @@ pub(crate) fn parse_transform(text: &str, what: &str, line: usize, path: &Path) 
     let m: [f64; 16] = v.as_slice().try_into().map_err(|_| {
         Error::format(path, format!("line {line}: `{what}` has {} numbers, expected 16", v.len()))
     })?;
-    let t = Transform::from_row_major(&m);
-    let r = &t.rotation;
-    let det = r[0][0] * (r[1][1] * r[2][2] - r[1][2] * r[2][1])
-        - r[0][1] * (r[1][0] * r[2][2] - r[1][2] * r[2][0])
-        + r[0][2] * (r[1][0] * r[2][1] - r[1][1] * r[2][0]);
-    if (det - 1.0).abs() > 1e-3 {
-        return Err(Error::format(
-            path,
-            format!(
-                "line {line}: `{what}` is not a rigid transform (its rotation's determinant is {det:.4})"
-            ),
-        ));
-    }
-    // Orthonormal columns (a shear can have determinant 1) and a last row of 0 0 0 1.
-    let off = (0..3)
-        .flat_map(|a| (0..3).map(move |b| (a, b)))
-        .map(|(a, b)| {
-            let dot: f64 = (0..3).map(|k| r[k][a] * r[k][b]).sum();
-            (dot - if a == b { 1.0 } else { 0.0 }).abs()
-        })
-        .fold(0.0f64, f64::max);
-    let last_row =
-        m[12..].iter().zip([0.0, 0.0, 0.0, 1.0]).map(|(x, want)| (x - want).abs()).fold(0.0, f64::max);
-    if !(off <= 1e-3 && last_row <= 1e-6) {
-        return Err(Error::format(
-            path,
-            format!(
-                "line {line}: `{what}` is not a rigid transform (a rotation and a translation with last row 0 0 0 1)"
-            ),
-        ));
-    }
-    Ok(t)
+    super::transform::check_rigid(&m)
+        .map_err(|why| Error::format(path, format!("line {line}: `{what}` is not a rigid transform ({why})")))
 }
 
 /// The data rows of a tab-separated file whose first line must be `header`: per row, its line

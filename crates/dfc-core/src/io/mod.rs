@@ -10,6 +10,7 @@ pub mod npy;
 pub mod pcd;
 pub mod ply;
 pub mod sequence;
+pub mod transform;
 pub mod xyz;
 
 use std::path::Path;
