@@ -59,7 +59,9 @@ pub struct IcpResult {
 
 const CHUNK: usize = 2048;
 
-fn solve6(mut a: [[f64; 6]; 6], mut b: [f64; 6]) -> Option<[f64; 6]> {
+/// Solves the 6x6 system `a x = b` by Gaussian elimination with partial pivoting; `None` if it is
+/// singular.
+pub(crate) fn solve6(mut a: [[f64; 6]; 6], mut b: [f64; 6]) -> Option<[f64; 6]> {
     for col in 0..6 {
         let piv = (col..6).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
         if a[piv][col].abs() < 1e-12 {
