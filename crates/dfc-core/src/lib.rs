@@ -17,6 +17,9 @@
 //! 7. [`refine::icp()`]: point-to-plane (or point-to-point) ICP from the solver's pose.
 //! 8. [`metrics`]: rotation / translation errors and registration recall against ground truth.
 //!
+//! [`local`] is the other entry point: refining a pose you already have (ICP, generalized ICP)
+//! and evaluating one (fitness, inlier RMSE, information matrix), as `Open3D` defines them.
+//!
 //! [`report`] is the output schema of the results (the CLI's `--json`, the Python `to_dict()`).
 //!
 //! # Examples
@@ -52,6 +55,7 @@ pub mod error;
 pub mod features;
 pub mod geometry;
 pub mod io;
+pub mod local;
 pub mod matching;
 pub mod metrics;
 pub mod model;

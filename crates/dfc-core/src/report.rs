@@ -2,7 +2,8 @@
 //!
 //! `dfc register --json`, every `dfc eval --json` pair line, `dfc solve --json` and the Python
 //! `Registration.to_dict()` write a [`RegistrationReport`]; `dfc multiway --json` and
-//! `Multiway.to_dict()` write a [`MultiwayReport`]. One set of names for one set of things:
+//! `Multiway.to_dict()` write a [`MultiwayReport`]; `dfc refine` and `dfc evaluate` write a
+//! [`RefineReport`] and an [`EvaluationReport`] ([`local`]). One set of names for one set of things:
 //! lengths end in `_m`, angles in `_deg`, times in `_ms` (or sit in an object named
 //! `timings_ms`), counts begin with `num_`, and a 4x4 transform is 4 rows of 4 numbers, named
 //! `a_from_b` by the frames it connects. Every report carries [`SCHEMA_VERSION`].
@@ -18,6 +19,9 @@ use crate::geometry::Transform;
 use crate::metrics::supported_correspondences;
 use crate::multiway::{EdgeStatus, Multiway, MultiwayTimings};
 use crate::pipeline::{Registration, Timings};
+
+pub mod local;
+pub use local::{EvaluationReport, RefineReport, RefineTimingsReport};
 
 /// The version of the output schema, in every report as `schema_version`. It changes when a
 /// field is renamed, removed or changes meaning (a new field alone does not change it).
