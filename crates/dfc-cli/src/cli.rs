@@ -53,6 +53,18 @@ pub enum Command {
         after_help = "Examples:\n  dfc solve matches.npy --inlier-threshold-m 0.1\n  dfc solve matches.txt --inlier-threshold-m 0.6 --method ransac --json"
     )]
     Solve(SolveArgs),
+    /// Refine a pose you have (INIT, e.g. from dfc register or odometry) by ICP: point-to-plane,
+    /// point-to-point or generalized ICP; prints the refined target_from_source and its fitness.
+    #[command(
+        after_help = "Examples:\n  dfc refine tests/data/demo/cloud_bin_1.ply tests/data/demo/cloud_bin_0.ply --init tests/data/demo/gt.txt --threshold-m 0.1\n  dfc refine scan_a.pcd scan_b.pcd --init guess.txt --method gicp --voxel-size-m 0.3 --output a_aligned.ply --json\n\nExit code 1 when it did not converge within --max-iterations (the pose reached is still printed)."
+    )]
+    Refine(crate::commands::refine::RefineArgs),
+    /// Measure how well a transform aligns SOURCE with TARGET: fitness, inlier RMSE, the
+    /// correspondence count and the 6x6 information matrix (Open3D's evaluate_registration).
+    #[command(
+        after_help = "Example:\n  dfc evaluate tests/data/demo/cloud_bin_1.ply tests/data/demo/cloud_bin_0.ply --transform tests/data/demo/gt.txt --threshold-m 0.05 --json"
+    )]
+    Evaluate(crate::commands::evaluate::EvaluateArgs),
     /// Print the configuration (defaults, a preset, or a config file with flags applied) as TOML, every option under its documentation (unit, meaning, choices).
     #[command(after_help = "Example:\n  dfc config --preset outdoor > outdoor.toml")]
     Config(ConfigArgs),

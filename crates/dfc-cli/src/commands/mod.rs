@@ -2,7 +2,9 @@
 //! defaults <- preset <- config file <- flags.
 
 mod eval;
+pub mod evaluate;
 mod multiway;
+pub mod refine;
 mod register;
 mod solve;
 mod synth;
@@ -29,6 +31,8 @@ pub fn run(cli: &Cli) -> Result<u8> {
         Command::Multiway(args) => multiway::run(cli, args),
         Command::Solve(args) => solve::run(cli, args),
         Command::Synth(args) => synth::run(cli, args),
+        Command::Refine(args) => refine::run(cli, args),
+        Command::Evaluate(args) => evaluate::run(cli, args),
         Command::Config(args) => {
             let mut config = build_config(cli, &args.pipeline)?;
             apply_method(&mut config, args.method, &args.pipeline)?;
