@@ -18,6 +18,8 @@
 //! 8. [`metrics`]: rotation / translation errors and registration recall against ground truth.
 //!
 //! [`render`] draws a result as a picture (three orthographic views, before and after).
+//! [`local`] is the other entry point: refining a pose you already have (ICP, generalized ICP)
+//! and evaluating one (fitness, inlier RMSE, information matrix), as `Open3D` defines them.
 //!
 //! [`report`] is the output schema of the results (the CLI's `--json`, the Python `to_dict()`).
 //!
@@ -55,6 +57,7 @@ pub mod error;
 pub mod features;
 pub mod geometry;
 pub mod io;
+pub mod local;
 pub mod matching;
 pub mod metrics;
 pub mod model;

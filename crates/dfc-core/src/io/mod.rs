@@ -13,6 +13,7 @@ pub mod npy;
 pub mod pcd;
 pub mod ply;
 pub mod sequence;
+pub mod transform;
 pub mod xyz;
 
 use std::path::Path;
