@@ -20,6 +20,7 @@
 // No `#![allow(unsafe_code)]`: the workspace's `unsafe_code = "deny"` holds here too (the pyo3
 // macros' FFI glue carries its own allowances).
 
+mod batch;
 mod config;
 mod convert;
 mod error;
@@ -142,6 +143,19 @@ impl PyRegistrar {
         names: Option<Vec<String>>,
     ) -> PyResult<PyMultiway> {
         register_multiway_clouds(py, &self.inner, clouds, names)
+    }
+
+    /// Registers many (source, target) pairs, each an (N, 3) float array or a path, as
+    /// `dfc.register_many` does with this registrar's configuration.
+    #[pyo3(signature = (pairs, *, threads=None))]
+    fn register_many(
+        &self,
+        py: Python<'_>,
+        pairs: &Bound<'_, PyAny>,
+        threads: Option<i64>,
+    ) -> PyResult<Vec<PyRegistration>> {
+        let threads = threads.map(|n| thread_count("threads", n)).transpose()?;
+        batch::register_many_pairs(py, &self.inner, pairs, threads)
     }
 
     fn __repr__(&self) -> String {
@@ -309,6 +323,7 @@ fn _dfc(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(register, m)?)?;
     m.add_function(wrap_pyfunction!(register_correspondences, m)?)?;
     m.add_function(wrap_pyfunction!(register_multiway, m)?)?;
+    m.add_function(wrap_pyfunction!(batch::register_many, m)?)?;
     m.add_function(wrap_pyfunction!(read_ply, m)?)?;
     m.add_function(wrap_pyfunction!(read_cloud, m)?)?;
     m.add_function(wrap_pyfunction!(write_ply, m)?)?;

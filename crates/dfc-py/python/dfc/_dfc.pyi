@@ -38,6 +38,7 @@ __all__ = [
     "Registration",
     "Multiway",
     "register",
+    "register_many",
     "register_correspondences",
     "register_multiway",
     "read_ply",
@@ -248,6 +249,9 @@ class Registrar:
     def register_multiway(
         self, clouds: Sequence[_Points], *, names: Optional[Sequence[str]] = None
     ) -> "Multiway": ...
+    def register_many(
+        self, pairs: Sequence[tuple[Union[_Points, _Path], Union[_Points, _Path]]], *, threads: Optional[int] = None
+    ) -> list[Registration]: ...
     def __reduce__(self) -> tuple[Any, tuple[Config]]: ...
 
 def register(
@@ -284,6 +288,18 @@ def register_multiway(
     seed: int = 0,
     model: Optional[_Path] = None,
 ) -> Multiway: ...
+def register_many(
+    pairs: Sequence[tuple[Union[_Points, _Path], Union[_Points, _Path]]],
+    *,
+    preset: Optional[_Preset] = None,
+    voxel_size_m: Optional[float] = None,
+    inlier_threshold_m: Optional[float] = None,
+    method: Optional[_Method] = None,
+    refine: bool = True,
+    seed: int = 0,
+    model: Optional[_Path] = None,
+    threads: Optional[int] = None,
+) -> list[Registration]: ...
 def read_ply(path: _Path) -> npt.NDArray[np.float32] | npt.NDArray[np.float64]: ...
 def read_cloud(path: _Path) -> npt.NDArray[np.float32] | npt.NDArray[np.float64]: ...
 def write_ply(path: _Path, points: _Points, *, normals: Optional[_Points] = None) -> None: ...
