@@ -38,6 +38,7 @@ __all__ = [
     "Registration",
     "Multiway",
     "register",
+    "register_many",
     "register_correspondences",
     "register_multiway",
     "read_ply",
@@ -336,6 +337,11 @@ class Registrar:
         """Registers the fragments ``clouds`` (two or more (N, 3) float arrays) into the frame of
         the first (the config's ``multiway`` section for the stages after the pairs); ``names``
         label them. The GIL is released meanwhile."""
+    def register_many(
+        self, pairs: Sequence[tuple[Union[_Points, _Path], Union[_Points, _Path]]], *, threads: Optional[int] = None
+    ) -> list[Registration]:
+        """Registers every (source, target) pair (arrays or paths), each cloud described once,
+        pairs in parallel; results in the order of ``pairs``. The GIL is released meanwhile."""
     def __reduce__(self) -> tuple[Any, tuple[Config]]:
         """Pickles the registrar as its configuration."""
 
@@ -402,6 +408,21 @@ def register_multiway(
     registered; the pairs that verify and agree around triangles become the edges of a robust
     pose graph. ``names`` label the fragments (in errors and ``to_dict()``); the other options
     are those of ``register``. The GIL is released meanwhile."""
+def register_many(
+    pairs: Sequence[tuple[Union[_Points, _Path], Union[_Points, _Path]]],
+    *,
+    preset: Optional[_Preset] = None,
+    voxel_size_m: Optional[float] = None,
+    inlier_threshold_m: Optional[float] = None,
+    method: Optional[_Method] = None,
+    refine: bool = True,
+    seed: int = 0,
+    model: Optional[_Path] = None,
+    threads: Optional[int] = None,
+) -> list[Registration]:
+    """Registers every (source, target) pair of ``pairs`` (arrays or paths; the same array object
+    or file counts as one cloud, described once), pairs in parallel; results in the order of
+    ``pairs``. The options are those of ``register``. The GIL is released meanwhile."""
 def read_ply(path: _Path) -> npt.NDArray[np.float32] | npt.NDArray[np.float64]:
     """Reads a PLY file (ascii or binary; float or double x/y/z) as an (N, 3) float32 array (float64
     for coordinates farther than 1 km from zero, which float32 would round). Raises OSError for a
