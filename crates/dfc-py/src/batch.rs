@@ -153,7 +153,7 @@ pub fn register_many(
     if let Some(n) = threads {
         config.model.threads = n;
     }
-    let config = with_python_onnxruntime(py, config);
+    let config = with_python_onnxruntime(py, config)?;
     let registrar = Registrar::new(config).map_err(|e| to_py(e, Context::Data))?;
     register_many_pairs(py, &registrar, pairs, threads)
 }
