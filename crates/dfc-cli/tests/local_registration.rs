@@ -96,6 +96,52 @@ fn refine_converges_from_a_perturbed_truth_with_every_method() {
     );
 }
 
+/// `t` as a 4x4 text file with every digit (`{:.17e}`).
+fn write_transform(path: &Path, t: &dfc_core::Transform) {
+    let mut text = String::new();
+    for r in t.to_matrix() {
+        writeln!(text, "{:.17e} {:.17e} {:.17e} {:.17e}", r[0], r[1], r[2], r[3]).unwrap();
+    }
+    std::fs::write(path, text).unwrap();
+}
+
+#[test]
+fn refine_converges_far_from_zero() {
+    // The demo pair moved 5000 km out, written as PLY doubles, and the perturbed truth moved with
+    // it, its rotation printed with 6 decimals (a rotation to 1e-6 only: made one about the far
+    // zero instead of about the clouds, that would move them by metres).
+    let (s, t, gt) = demo();
+    let dir = tempfile::tempdir().unwrap();
+    let by = [500_000.0, 5_000_000.0, 100.0];
+    let far = |path: &str, name: &str| {
+        let c = dfc_core::io::read_cloud(Path::new(path)).unwrap();
+        let moved: Vec<[f64; 3]> = c.coordinates_m().map(|p| [0, 1, 2].map(|k| p[k] + by[k])).collect();
+        let out = dir.path().join(name);
+        dfc_core::io::write_ply(&out, &dfc_core::PointCloud::from_f64(&moved, None)).unwrap();
+        out.display().to_string()
+    };
+    let (fs, ft) = (far(&s, "far_source.ply"), far(&t, "far_target.ply"));
+    let mut init =
+        dfc_core::io::transform::read_transform(Path::new(&data("local_registration/init_5deg_20cm.txt")))
+            .unwrap();
+    init.rotation = init.rotation.map(|row| row.map(|v| (v * 1e6).round() / 1e6));
+    let init_path = dir.path().join("init_far.txt");
+    write_transform(&init_path, &init.from_relative(by));
+    let o =
+        dfc(&["refine", &fs, &ft, "--init", init_path.to_str().unwrap(), "--threshold-m", "0.2", "--json"]);
+    assert_eq!(o.status.code(), Some(0), "{}{}", stdout(&o), stderr(&o));
+    let v = record(&o, "refinement");
+    let refined = transform(&v["target_from_source"]);
+    let e = dfc_core::metrics::pose_error(&refined.relative_to(by), &gt);
+    println!(
+        "far from zero: {} iterations, RE {:.3} deg, TE {:.4} m, fitness {}",
+        v["iterations"], e.rotation_deg, e.translation_m, v["fitness"]
+    );
+    assert!(e.rotation_deg < 1.5 && e.translation_m < 0.05, "{e:?}");
+    assert!(v["fitness"].as_f64().unwrap() > 0.9, "{v}");
+    assert_ne!(v["origin_m"], serde_json::json!([0.0, 0.0, 0.0]), "{v}");
+}
+
 #[test]
 fn refine_that_does_not_converge_exits_1_with_its_pose() {
     let (s, t, _) = demo();

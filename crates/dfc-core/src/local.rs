@@ -15,7 +15,8 @@
 //!    ([`crate::refine::gicp::neighbourhood_shapes`]): point-to-plane the target's normals,
 //!    generalized ICP both clouds' plane covariances; point-to-point nothing.
 //! 4. ICP ([`crate::refine::icp()`]) or generalized ICP ([`crate::refine::gicp()`]) from the
-//!    initial pose (its rotation made orthonormal first: the nearest rotation), pairing points
+//!    initial pose (in the working frame, its rotation made orthonormal there: the nearest
+//!    rotation, so that a matrix printed with few digits moves the clouds least), pairing points
 //!    closer than the threshold.
 //! 5. The refined pose is measured by [`evaluate`]'s definitions on the clouds it was refined
 //!    on, at the same threshold (as `registration_icp` reports its result).
@@ -626,8 +627,11 @@ pub fn refine(
             },
         ),
     };
+    // In the working frame first, then a rotation: the nearest rotation moves the points near
+    // the frame's origin least, and those are the clouds (made one about a zero 5000 km away,
+    // a rotation printed with 6 digits would move the clouds by metres).
     let (pose, iterations, converged) =
-        iterate(with_nearest_rotation(init).relative_to(origin), params, step);
+        iterate(with_nearest_rotation(&init.relative_to(origin)), params, step);
     timings.refine_ms = ms(t);
 
     let t = Instant::now();
