@@ -33,15 +33,10 @@ pub fn write(
     Ok(())
 }
 
-/// The result in words for a title: the method, whether it is verified, the inliers.
+/// The result in words for a title: the method, whether it is verified, the inliers (dfc-core's
+/// `registration_summary`, which `dfc.render` uses too).
 pub fn summary(r: &Registration) -> String {
-    format!(
-        "{}, {}, {}/{} inliers",
-        r.method.name(),
-        if r.verified { "verified" } else { "NOT verified" },
-        r.num_inliers,
-        r.num_correspondences
-    )
+    dfc_core::render::registration_summary(r)
 }
 
 /// A file's name alone, for a title (the whole path as given when it has none).

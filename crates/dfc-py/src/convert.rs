@@ -291,3 +291,84 @@ pub fn thread_count(name: &str, v: i64) -> PyResult<usize> {
         .filter(|&n| n >= 1)
         .ok_or_else(|| PyValueError::new_err(format!("`{name}` must be at least 1, got {v}")))
 }
+
+/// A cloud argument that may be an array (copied while the GIL is held) or a path (read while it
+/// is released, [`CloudInput::load`]).
+pub enum CloudInput {
+    /// The copied array.
+    Array(dfc_core::PointCloud),
+    /// A file to read (any format `dfc.read_cloud` reads).
+    File(std::path::PathBuf),
+}
+
+impl CloudInput {
+    /// The cloud: the array, or the file read.
+    ///
+    /// # Errors
+    /// The reader's error for a file (to be raised with [`crate::error::Context::File`]).
+    pub fn load(&self) -> dfc_core::Result<std::borrow::Cow<'_, dfc_core::PointCloud>> {
+        match self {
+            Self::Array(c) => Ok(std::borrow::Cow::Borrowed(c)),
+            Self::File(p) => dfc_core::io::read_cloud(p).map(std::borrow::Cow::Owned),
+        }
+    }
+
+    /// The file's name alone, for a picture's title (None for an array).
+    pub fn file_name(&self) -> Option<String> {
+        match self {
+            Self::Array(_) => None,
+            Self::File(p) => Some(
+                p.file_name().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned()),
+            ),
+        }
+    }
+}
+
+/// A cloud argument: a `str` or `os.PathLike` is a file to read, anything else an (N, 3) float
+/// array-like ([`cloud_arg`]).
+///
+/// # Errors
+/// As [`cloud_arg`].
+pub fn cloud_or_path(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<CloudInput> {
+    if obj.is_instance_of::<pyo3::types::PyString>() || obj.hasattr("__fspath__")? {
+        return Ok(CloudInput::File(obj.extract()?));
+    }
+    cloud_arg(obj, name).map(CloudInput::Array)
+}
+
+/// A rigid transform from a 4x4 array-like of numbers (read as float64: translations far from
+/// zero keep their digits), checked as `dfc refine --init` checks a file
+/// ([`dfc_core::io::transform::check_rigid`]: a rotation within 1e-3, last row `0 0 0 1`).
+///
+/// # Errors
+/// `ValueError` naming the argument: not numbers, not 4x4, or not rigid (saying why).
+pub fn transform_arg(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Transform> {
+    let py = obj.py();
+    let np = py.import("numpy")?;
+    let want = "a 4x4 rigid transform (an array-like of numbers, p_target = T @ p_source)";
+    let what = describe(obj);
+    let hint = if obj.hasattr("target_from_source")? { " (give its `.target_from_source`)" } else { "" };
+    let arr = np
+        .call_method1("asarray", (obj, np.getattr("float64")?))
+        .map_err(|_| PyValueError::new_err(format!("`{name}` must be {want}, got {what}{hint}")))?;
+    let arr = arr.extract::<PyReadonlyArray2<'_, f64>>().map_err(|_| {
+        let shape: Vec<usize> = arr.getattr("shape").and_then(|s| s.extract()).unwrap_or_default();
+        PyValueError::new_err(format!(
+            "`{name}` must be {want}, got {what} with shape {}",
+            shape_text(&shape)
+        ))
+    })?;
+    let view = arr.as_array();
+    if view.shape() != [4, 4] {
+        return Err(PyValueError::new_err(format!(
+            "`{name}` must be {want}, got {what} with shape {}",
+            shape_text(view.shape())
+        )));
+    }
+    let mut m = [0.0f64; 16];
+    for (slot, v) in m.iter_mut().zip(view.iter()) {
+        *slot = *v;
+    }
+    dfc_core::io::transform::check_rigid(&m)
+        .map_err(|why| PyValueError::new_err(format!("`{name}` is not a rigid transform ({why})")))
+}

@@ -7,8 +7,10 @@
 //! arguments are checked and copied into owned Rust values (`convert.rs`); the work then runs in
 //! `pool::run` (`py.detach(|| ...)` inside a rayon pool built per process, so that a forked child
 //! works too: `pool.rs`), so other Python threads keep running (and several registrations can run
-//! at once); the result is turned into numpy arrays, a `Registration` (`registration.rs`) or a
-//! `Multiway` (`multiway.rs`).
+//! at once); the result is turned into numpy arrays, a `Registration` (`registration.rs`), a
+//! `Multiway` (`multiway.rs`), a `Refinement` or an `Evaluation` (`local.rs`), or PNG bytes
+//! (`render.rs`). Cloud arguments of `refine`, `evaluate` and `render` may also be paths, read
+//! with the GIL released.
 //! Errors map to Python exceptions as `error.rs` documents.
 
 #![allow(
@@ -25,9 +27,11 @@ mod config;
 mod convert;
 mod error;
 mod formats;
+mod local;
 mod multiway;
 mod pool;
 mod registration;
+mod render;
 mod stages;
 
 use std::path::PathBuf;
@@ -333,5 +337,7 @@ fn _dfc(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.setattr("_after_fork_in_child", wrap_pyfunction!(pool::after_fork_in_child, m)?)?;
     stages::add(m)?;
     formats::add(m)?;
+    local::add(m)?;
+    render::add(m)?;
     Ok(())
 }

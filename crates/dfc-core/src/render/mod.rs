@@ -318,6 +318,19 @@ pub fn inlier_lines(registration: &Registration) -> Vec<Line> {
         .collect()
 }
 
+/// A registration's result in words, for a picture's title: the method, whether it is verified,
+/// the inliers (`sc2, verified, 512/3000 inliers`).
+#[must_use]
+pub fn registration_summary(r: &Registration) -> String {
+    format!(
+        "{}, {}, {}/{} inliers",
+        r.method.name(),
+        if r.verified { "verified" } else { "NOT verified" },
+        r.num_inliers,
+        r.num_correspondences
+    )
+}
+
 /// [`render`] of a registration's result: `target_from_source` and its inlier correspondences
 /// ([`inlier_lines`]); `source` and `target` are the clouds it registered (or the same clouds
 /// before downsampling).

@@ -12,6 +12,11 @@ Two scans of the same place in (``(N, 3)`` float arrays), the rigid transform
 Many fragments of one scene in, one ``world_from_fragment`` per fragment out (the first
 fragment's frame is the world): ``dfc.register_multiway([cloud0, cloud1, ...], preset="indoor")``.
 
+A pose you already have refined by ICP (point-to-point, point-to-plane, generalized ICP):
+``dfc.refine(source, target, init)``; a pose measured (fitness, inlier RMSE, information matrix):
+``dfc.evaluate(source, target, transform, threshold_m)``; a picture of a result (PNG):
+``dfc.render(source, target, result, "result.png")``.
+
 Every call releases the GIL while it works. Bad arrays and options raise ``ValueError``, file
 problems ``OSError``, a model that cannot be used ``dfc.ModelError``, a missing or failing ONNX
 Runtime library ``dfc.OnnxRuntimeError`` (both subclasses of ``dfc.DfcError``), other failures
@@ -27,21 +32,26 @@ import os as _os
 from dfc._dfc import (
     Config,
     DfcError,
+    Evaluation,
     Multiway,
     ModelError,
     OnnxRuntimeError,
+    Refinement,
     Registrar,
     Registration,
     __version__,
     estimate_normals,
+    evaluate,
     fpfh,
     match_features,
     read_cloud,
     read_ply,
+    refine,
     register,
     register_correspondences,
     register_many,
     register_multiway,
+    render,
     voxel_down,
     write_cloud,
     write_ply,
@@ -55,21 +65,26 @@ if hasattr(_os, "register_at_fork"):  # not on Windows, which has no fork
 __all__ = [
     "Config",
     "DfcError",
+    "Evaluation",
     "Multiway",
     "ModelError",
     "OnnxRuntimeError",
+    "Refinement",
     "Registrar",
     "Registration",
     "__version__",
     "estimate_normals",
+    "evaluate",
     "fpfh",
     "match_features",
     "read_cloud",
     "read_ply",
+    "refine",
     "register",
     "register_correspondences",
     "register_many",
     "register_multiway",
+    "render",
     "voxel_down",
     "write_cloud",
     "write_ply",

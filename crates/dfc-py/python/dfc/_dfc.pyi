@@ -27,6 +27,10 @@ Open3D ``Feature``, used transposed)."""
 _Path = Union[str, os.PathLike[str]]
 _Method = Literal["geometric", "sc2", "ransac", "dfc"]
 _Preset = Literal["indoor", "outdoor", "object"]
+_RefineMethod = Literal["point_to_plane", "point_to_point", "gicp", "point-to-plane", "point-to-point"]
+_Transform = npt.ArrayLike
+"""A 4x4 rigid transform ``target_from_source`` (``p_target = T @ p_source``, metres): any array-like
+of numbers, read as float64; its rotation orthonormal within 1e-3 and its last row ``0 0 0 1``."""
 
 __all__ = [
     "__version__",
@@ -37,10 +41,15 @@ __all__ = [
     "Registrar",
     "Registration",
     "Multiway",
+    "Refinement",
+    "Evaluation",
     "register",
     "register_many",
     "register_correspondences",
     "register_multiway",
+    "refine",
+    "evaluate",
+    "render",
     "read_ply",
     "read_cloud",
     "write_ply",
@@ -233,6 +242,133 @@ class Registration:
     def __reduce__(self) -> tuple[Any, tuple[dict[str, Any]]]:
         """Pickles the whole result, the per-correspondence arrays included."""
 
+@final
+class Refinement:
+    """The result of ``dfc.refine``: the refined ``target_from_source``, whether it converged, and
+    the refined pose measured as ``dfc.evaluate`` measures it. A value whether or not it converged;
+    picklable."""
+
+    @property
+    def target_from_source(self) -> npt.NDArray[np.float64]:
+        """The refined 4x4 float64 matrix T with ``p_target = T @ p_source`` (metres)."""
+    @property
+    def init_target_from_source(self) -> npt.NDArray[np.float64]:
+        """The pose it started from (``init``), 4x4 float64."""
+    @property
+    def method(self) -> Literal["point_to_point", "point_to_plane", "gicp"]:
+        """The metric: 'point_to_point', 'point_to_plane' or 'gicp'."""
+    @property
+    def converged(self) -> bool:
+        """Whether it settled within ``max_iterations`` (an update below the tolerances, or a
+        return to one of the last four poses). False also when fewer than six points could be
+        paired."""
+    @property
+    def iterations(self) -> int:
+        """Iterations run."""
+    @property
+    def fitness(self) -> float:
+        """Fraction of the source points with a target point closer than ``threshold_m`` under the
+        refined pose."""
+    @property
+    def inlier_rmse_m(self) -> float:
+        """RMS distance of those pairs, metres (0 without pairs)."""
+    @property
+    def num_correspondences(self) -> int:
+        """Source points paired under the refined pose."""
+    @property
+    def threshold_m(self) -> float:
+        """The pairing (and evaluation) threshold used, metres."""
+    @property
+    def threshold_auto(self) -> bool:
+        """Whether the threshold was chosen from the clouds."""
+    @property
+    def voxel_size_m(self) -> Optional[float]:
+        """The voxel the clouds were downsampled with, metres (None: as given)."""
+    @property
+    def num_source_points(self) -> int:
+        """Source points refined on (after downsampling)."""
+    @property
+    def num_target_points(self) -> int:
+        """Target points refined on (after downsampling)."""
+    @property
+    def origin_m(self) -> tuple[float, float, float]:
+        """The working frame's origin (x, y, z), metres: zero unless the clouds lie far from zero;
+        ``target_from_source`` is always in the clouds' own coordinates."""
+    @property
+    def information_matrix(self) -> npt.NDArray[np.float64]:
+        """The 6x6 information matrix of the refined pose (twists [omega; v]), float64."""
+    @property
+    def timings(self) -> dict[str, float]:
+        """Wall time of each stage, milliseconds: downsample_ms, normals_ms, refine_ms,
+        evaluate_ms, total_ms."""
+    @property
+    def evaluation(self) -> "Evaluation":
+        """The refined pose's measurement, as ``dfc.evaluate`` gives it (on the clouds refined on)."""
+    def to_dict(self) -> dict[str, Any]:
+        """The fields of ``dfc refine --json`` (the schema ``RefineReport`` of dfc-core), as plain
+        JSON-ready values:
+
+        - ``schema_version``: 1.
+        - ``target_from_source``, ``init_target_from_source``: 4 rows of 4 floats, metres.
+        - ``method``, ``converged``, ``iterations``.
+        - ``fitness``, ``inlier_rmse_m``, ``num_correspondences``: the refined pose evaluated at
+          ``threshold_m``; ``threshold_auto``; ``voxel_size_m`` (``None``: as given).
+        - ``num_source_points``, ``num_target_points`` (after downsampling), ``origin_m``.
+        - ``information_matrix``: 6 rows of 6 floats.
+        - ``timings_ms``: milliseconds per stage, keys ``downsample``, ``normals``, ``refine``,
+          ``evaluate``, ``total`` (the CLI also writes ``load``).
+        """
+    @classmethod
+    def _from_state(cls, state: dict[str, Any]) -> "Refinement":
+        """Rebuilds a Refinement from its pickled state (``to_dict()``)."""
+    def __eq__(self, value: object, /) -> bool:
+        """Equal results: the same fields, timings aside."""
+    def __reduce__(self) -> tuple[Any, tuple[dict[str, Any]]]:
+        """Pickles the result as ``to_dict()``."""
+
+@final
+class Evaluation:
+    """The result of ``dfc.evaluate``: how well a pose aligns two clouds, with Open3D's definitions
+    (``evaluate_registration``, ``get_information_matrix_from_point_clouds``). Picklable."""
+
+    @property
+    def target_from_source(self) -> npt.NDArray[np.float64]:
+        """The pose measured, 4x4 float64, ``p_target = T @ p_source`` (metres)."""
+    @property
+    def threshold_m(self) -> float:
+        """Pairs are closer than this, metres."""
+    @property
+    def fitness(self) -> float:
+        """``num_correspondences / num_source_points``."""
+    @property
+    def inlier_rmse_m(self) -> float:
+        """RMS distance of the pairs, metres (0 without pairs)."""
+    @property
+    def num_correspondences(self) -> int:
+        """Source points whose nearest target point lies closer than ``threshold_m`` once moved."""
+    @property
+    def num_source_points(self) -> int:
+        """Points of the source."""
+    @property
+    def num_target_points(self) -> int:
+        """Points of the target."""
+    @property
+    def information_matrix(self) -> npt.NDArray[np.float64]:
+        """The 6x6 information matrix, float64: the sum of G^T G over the pairs' target points q,
+        G = [-[q]x | I] (twists [omega; v]), about the clouds' origin, as Open3D's."""
+    def to_dict(self) -> dict[str, Any]:
+        """The fields of ``dfc evaluate --json`` (the schema ``EvaluationReport`` of dfc-core), as
+        plain JSON-ready values: ``schema_version``, ``target_from_source`` (4 rows of 4),
+        ``threshold_m``, ``fitness``, ``inlier_rmse_m``, ``num_correspondences``,
+        ``num_source_points``, ``num_target_points``, ``information_matrix`` (6 rows of 6)."""
+    @classmethod
+    def _from_state(cls, state: dict[str, Any]) -> "Evaluation":
+        """Rebuilds an Evaluation from its pickled state (``to_dict()``)."""
+    def __eq__(self, value: object, /) -> bool:
+        """Equal evaluations: the same fields."""
+    def __reduce__(self) -> tuple[Any, tuple[dict[str, Any]]]:
+        """Pickles the result as ``to_dict()``."""
+
 _EdgeStatus = Literal["unverified", "inconsistent", "pruned", "kept"]
 
 class _Edge(TypedDict):
@@ -423,6 +559,87 @@ def register_many(
     """Registers every (source, target) pair of ``pairs`` (arrays or paths; the same array object
     or file counts as one cloud, described once), pairs in parallel; results in the order of
     ``pairs``. The options are those of ``register``. The GIL is released meanwhile."""
+def refine(
+    source: Union[_Points, _Path],
+    target: Union[_Points, _Path],
+    init: _Transform,
+    *,
+    method: _RefineMethod = "point_to_plane",
+    threshold_m: Optional[float] = None,
+    max_iterations: int = 30,
+    voxel_size_m: Optional[float] = None,
+    num_neighbors: int = 20,
+    tolerance_rad: float = 1e-6,
+    tolerance_m: float = 1e-6,
+    gicp_epsilon: float = 1e-3,
+    threads: Optional[int] = None,
+) -> Refinement:
+    """Refines ``init`` (a 4x4 ``target_from_source`` you have: from ``dfc.register``, odometry, a
+    guess) by ICP on ``source`` and ``target`` ((N, 3) float arrays, Open3D ``PointCloud`` objects,
+    or paths of cloud files): returns a Refinement, whether or not it converged. What Open3D's
+    ``registration_icp`` / ``registration_generalized_icp`` and small_gicp's ``align`` do. The GIL
+    is released meanwhile.
+
+    ``method``: 'point_to_plane' (the default), 'point_to_point' or 'gicp' (generalized ICP,
+    plane-to-plane); '-' may stand for '_'. ``threshold_m``: points farther apart are not
+    paired, metres, also the threshold of the reported fitness (default: 2 x ``voxel_size_m`` if
+    given, else 2 x the voxel ``dfc.register`` would choose). ``max_iterations``: at most this
+    many (1 to 10000). ``voxel_size_m``: downsample both clouds first (default: as given).
+    ``num_neighbors``: neighbours of each point for normals and covariances (3 to 10000).
+    ``tolerance_rad``, ``tolerance_m``: converged when an update rotates and translates by less.
+    ``gicp_epsilon``: the plane covariances' smallest eigenvalue (generalized ICP).
+    ``threads``: worker threads (default: one per core); the result does not depend on it.
+
+    Raises ValueError for bad arrays, a transform that is not rigid, or options out of range;
+    OSError for a file that cannot be read.
+    """
+def evaluate(
+    source: Union[_Points, _Path],
+    target: Union[_Points, _Path],
+    transform: _Transform,
+    threshold_m: float,
+    *,
+    threads: Optional[int] = None,
+) -> Evaluation:
+    """Measures how well ``transform`` (a 4x4 ``target_from_source``) aligns ``source`` with
+    ``target`` ((N, 3) float arrays or paths): each moved source point is paired with its nearest
+    target point if closer than ``threshold_m`` metres. Returns an Evaluation with ``fitness``,
+    ``inlier_rmse_m``, ``num_correspondences`` and the 6x6 ``information_matrix``, with Open3D's
+    definitions (``evaluate_registration``, ``get_information_matrix_from_point_clouds``). The GIL
+    is released meanwhile. Raises ValueError for bad arrays, a transform that is not rigid or a
+    threshold that is not positive; OSError for a file that cannot be read."""
+def render(
+    source: Union[_Points, _Path],
+    target: Union[_Points, _Path],
+    transform: Union[_Transform, Registration, Refinement, None] = None,
+    path: Optional[_Path] = None,
+    *,
+    lines: Optional[tuple[_Points, _Points]] = None,
+    title: Optional[str] = None,
+    panel_px: int = 400,
+    point_radius_px: int = 1,
+    max_lines: int = 200,
+    threads: Optional[int] = None,
+) -> Optional[bytes]:
+    """Draws ``source`` and ``target`` ((N, 3) float arrays or paths of cloud files) before and
+    after alignment: the picture of ``dfc register --render``, six panels (upper row before,
+    lower row after; views top, front, side), the source amber, the target blue, correspondences
+    as green lines in the upper row. Returns the PNG's bytes, or writes it to ``path`` (a name
+    ending in .png) and returns None. The GIL is released meanwhile.
+
+    ``transform``: the ``target_from_source`` to draw: a 4x4 array-like, a Registration (its pose,
+    its inlier correspondences as the lines, and a title saying what it is), a Refinement (its
+    pose), or None (the identity: both rows show the clouds as given). ``lines``:
+    correspondences to draw instead, a ``(source_points, target_points)`` pair of (M, 3) arrays
+    in the clouds' own coordinates. ``title``: the text line above the legend (default: the
+    files' names when given as paths, and a Registration's method, verification and inliers).
+    ``panel_px``: each panel's side (64 to 4096; 400 makes a 1256 x 936 picture).
+    ``point_radius_px``: a point's square splat radius (0 to 16). ``max_lines``: the most lines
+    drawn (an even subsample of more).
+
+    Raises ValueError for bad arrays or options; OSError for a path not ending in .png, a file
+    that cannot be read or written.
+    """
 def read_ply(path: _Path) -> npt.NDArray[np.float32] | npt.NDArray[np.float64]:
     """Reads a PLY file (ascii or binary; float or double x/y/z) as an (N, 3) float32 array (float64
     for coordinates farther than 1 km from zero, which float32 would round). Raises OSError for a
