@@ -215,6 +215,39 @@ fn refine_output_is_the_source_moved_and_evaluate_agrees() {
 }
 
 #[test]
+fn refine_output_is_ply_or_pcd_by_the_extension_with_colours_kept() {
+    let (_, t, _) = demo();
+    let dir = tempfile::tempdir().unwrap();
+    // A coloured source, so that the colours' way through --output shows.
+    let mut coloured = dfc_core::io::read_cloud(Path::new(&data("demo/cloud_bin_1.ply"))).unwrap();
+    let colours: Vec<[u8; 3]> = (0..coloured.len()).map(|i| [(i % 251) as u8, (i % 13) as u8, 200]).collect();
+    coloured = coloured.with_colors(Some(colours.clone()));
+    let s = dir.path().join("coloured.ply");
+    dfc_core::io::write_cloud(&s, &coloured).unwrap();
+    let s = s.display().to_string();
+    let init = data("demo/gt.txt");
+    let mut clouds = Vec::new();
+    for name in ["aligned.ply", "aligned.pcd", "ALIGNED.PCD"] {
+        let out = dir.path().join(name);
+        let o = dfc(&["refine", &s, &t, "--init", &init, "--output", out.to_str().unwrap(), "--json"]);
+        assert_eq!(o.status.code(), Some(0), "{name}: {}", stderr(&o));
+        let bytes = std::fs::read(&out).unwrap();
+        let pcd = name.to_ascii_lowercase().ends_with(".pcd");
+        assert_eq!(bytes.starts_with(b"ply\n"), !pcd, "{name}: PLY bytes only for .ply");
+        let back = dfc_core::io::read_cloud(&out).unwrap();
+        assert_eq!(back.colors.as_deref(), Some(colours.as_slice()), "{name}: the colours are kept");
+        clouds.push(back.coordinates_m().collect::<Vec<_>>());
+    }
+    assert_eq!(clouds[0], clouds[1], "the same points in PLY and PCD");
+    // Another extension: exit 2 naming the file, before any work, nothing written.
+    let bad = dir.path().join("aligned.xyz");
+    let o = dfc(&["refine", &s, &t, "--init", &init, "--output", bad.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("aligned.xyz") && !stderr(&o).contains("panicked"), "{}", stderr(&o));
+    assert!(!bad.exists());
+}
+
+#[test]
 fn evaluate_prints_open3d_numbers() {
     let (s, t, _) = demo();
     let golden: serde_json::Value =

@@ -19,7 +19,7 @@ use crate::output::record;
 /// `dfc evaluate`.
 #[derive(Debug, Args)]
 pub struct EvaluateArgs {
-    /// The cloud the transform moves (.ply, .pcd, .xyz, .txt, .npy).
+    /// The cloud the transform moves (.ply, .pcd, .xyz, .txt, .npy, .bin (KITTI velodyne), .las, .laz).
     pub source: PathBuf,
     /// The fixed cloud.
     pub target: PathBuf,

@@ -20,7 +20,7 @@ use crate::output::{matrix_text, record};
 /// `dfc refine`.
 #[derive(Debug, Args)]
 pub struct RefineArgs {
-    /// The cloud to move (.ply, .pcd, .xyz, .txt, .npy).
+    /// The cloud to move (.ply, .pcd, .xyz, .txt, .npy, .bin (KITTI velodyne), .las, .laz).
     pub source: PathBuf,
     /// The fixed cloud.
     pub target: PathBuf,
@@ -47,8 +47,9 @@ pub struct RefineArgs {
     /// Nearest neighbours of each point for the normals (point-to-plane) and covariances (gicp).
     #[arg(long, value_name = "K", default_value_t = RefineParams::default().num_neighbors)]
     pub neighbors: usize,
-    /// Write the source, moved by the refined pose into the target frame, to this PLY file.
-    #[arg(long, value_name = "ALIGNED.ply")]
+    /// Write the source, moved by the refined pose into the target frame, to this file: PLY or
+    /// PCD by the extension (.ply, .pcd), normals rotated and colours kept.
+    #[arg(long, value_name = "ALIGNED.ply|.pcd")]
     pub output: Option<PathBuf>,
 }
 
@@ -67,11 +68,12 @@ struct RefineData {
     init: String,
 }
 
-/// The source's points moved by `t` (in f64 from its own coordinates, normals rotated).
+/// The source's points moved by `t` (in f64 from its own coordinates, normals rotated, colours
+/// kept).
 fn moved(source: &PointCloud, t: &dfc_core::Transform) -> PointCloud {
     let world: Vec<[f64; 3]> = source.coordinates_m().map(|p| t.apply_f64(p)).collect();
     let normals = source.normals.as_ref().map(|n| n.iter().map(|v| t.rotate(*v)).collect());
-    PointCloud::from_f64(&world, normals)
+    PointCloud::from_f64(&world, normals).with_colors(source.colors.clone())
 }
 
 /// Runs the command: exit code 0 when it converged, 1 when not (the pose reached is printed).
@@ -88,6 +90,10 @@ pub fn run(cli: &Cli, args: &RefineArgs) -> Result<u8> {
         ..RefineParams::default()
     };
     params.validate().map_err(|e| anyhow::anyhow!("{e} (see dfc refine --help)"))?;
+    if let Some(out) = &args.output {
+        // Before any work: an extension no writer knows would otherwise fail at the end.
+        dfc_core::io::check_output_path(out)?;
+    }
     let init = dfc_core::io::transform::read_transform(&args.init)?;
     let t = Instant::now();
     let (source, target) =
@@ -97,7 +103,7 @@ pub fn run(cli: &Cli, args: &RefineArgs) -> Result<u8> {
     let r = refine(&source, &target, &init, &params)
         .with_context(|| format!("cannot refine {} onto {}", args.source.display(), args.target.display()))?;
     if let Some(out) = &args.output {
-        dfc_core::io::write_ply(out, &moved(&source, &r.target_from_source))?;
+        dfc_core::io::write_cloud(out, &moved(&source, &r.target_from_source))?;
     }
     if cli.json {
         let data = RefineData {
