@@ -187,3 +187,50 @@ fn eval_render_dir_writes_one_picture_per_pair_and_method() {
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("a_file"), "{}", stderr(&o));
 }
+
+/// The command of the README's picture, from the repository root, `docs/demo_pair.png` its output.
+const README_COMMAND: &str = "dfc register tests/data/demo/cloud_bin_1.ply tests/data/demo/cloud_bin_0.ply --preset indoor --gt tests/data/demo/gt.txt --render docs/demo_pair.png";
+
+#[test]
+fn the_readme_picture_is_what_its_command_draws() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
+    assert!(readme.contains("![") && readme.contains("(docs/demo_pair.png)"), "the README shows the picture");
+    assert!(readme.contains(README_COMMAND), "the README gives the command next to the picture");
+    let committed = root.join("docs/demo_pair.png");
+    let bytes = std::fs::metadata(&committed).unwrap().len();
+    assert!(bytes < 300_000, "docs/demo_pair.png is {bytes} bytes: keep the README picture small");
+
+    // The command again (the arguments after `dfc`, the output in a temporary folder).
+    let dir = tempfile::tempdir().unwrap();
+    let fresh = dir.path().join("demo_pair.png");
+    let mut args: Vec<String> = README_COMMAND.split(' ').skip(1).map(String::from).collect();
+    for a in &mut args {
+        if a.starts_with("tests/") {
+            *a = root.join(&*a).display().to_string();
+        } else if a == "docs/demo_pair.png" {
+            *a = fresh.display().to_string();
+        }
+    }
+    let o = dfc(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let (w, h, committed_rgb) = decode(&committed);
+    let (fw, fh, fresh_rgb) = decode(&fresh);
+    assert_eq!((w, h), (fw, fh));
+    assert_eq!((w, h), image_size(&RenderOptions::default()));
+    // The same picture (bytes on this machine; a few pixels allowed where another CPU's libm
+    // moves a point across a pixel edge).
+    let differ = committed_rgb.chunks_exact(3).zip(fresh_rgb.chunks_exact(3)).filter(|(a, b)| a != b).count();
+    assert!(
+        differ * 1000 < (w * h) as usize,
+        "{differ} pixels differ: regenerate docs/demo_pair.png with its command"
+    );
+
+    // What the picture is for: the clouds overlap more after alignment than before, in each view.
+    let lay = layout(&RenderOptions::default());
+    for (col, view) in ["top", "front", "side"].iter().enumerate() {
+        let before = panel_stats(w, &committed_rgb, lay.panels[0][col]);
+        let after = panel_stats(w, &committed_rgb, lay.panels[1][col]);
+        assert!(after.overlap > 1.5 * before.overlap, "{view}: before {before:?}, after {after:?}");
+    }
+}
