@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# Fuzzes every target in turn for SECONDS seconds each (default 300: an hour over the 12
+# targets), niced, one at a time, then prints one summary line per target: executions, seconds,
+# coverage (libFuzzer's `cov` and `ft`), corpus size and whether it found anything.
+# New inputs go to fuzz/work/<target>/ (the seeds in fuzz/corpus/<target>/ are read, not
+# changed); logs to fuzz/work/logs/<target>.log; findings to fuzz/artifacts/<target>/.
+#
+# Usage (from the repository root or fuzz/): fuzz/run_all.sh [SECONDS] [TARGET...]
+set -uo pipefail
+cd "$(dirname "$0")"
+seconds=${1:-300}
+shift || true
+targets=("$@")
+if [ ${#targets[@]} -eq 0 ]; then
+  mapfile -t targets < <(cargo +nightly fuzz list)
+fi
+mkdir -p work/logs
+for t in "${targets[@]}"; do
+  mkdir -p "work/$t"
+  nice -n 15 cargo +nightly fuzz run "$t" "work/$t" "corpus/$t" -- \
+    -max_total_time="$seconds" -rss_limit_mb=2048 -timeout=10 -print_final_stats=1 \
+    > "work/logs/$t.log" 2>&1
+  status=$?
+  done_line=$(grep -E '^#[0-9]+[[:space:]]+DONE' "work/logs/$t.log" | tail -1)
+  execs=$(grep -E '^stat::number_of_executed_units' "work/logs/$t.log" | awk '{print $2}')
+  secs=$(grep -E 'Done [0-9]+ runs in' "work/logs/$t.log" | sed -E 's/.*in ([0-9]+) second.*/\1/')
+  found=$(ls "artifacts/$t" 2>/dev/null | wc -l)
+  echo "$t: exit $status, ${execs:-?} executions in ${secs:-?} s, ${done_line#*DONE}, findings: $found"
+done
