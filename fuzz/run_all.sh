@@ -2,8 +2,8 @@
 # Fuzzes every target in turn for SECONDS seconds each (default 300: an hour over the 12
 # targets), niced, one at a time, then prints one summary line per target: executions, seconds,
 # coverage (libFuzzer's `cov` and `ft`), corpus size and whether it found anything.
-# New inputs go to fuzz/work/<target>/ (the seeds in fuzz/corpus/<target>/ are read, not
-# changed); logs to fuzz/work/logs/<target>.log; findings to fuzz/artifacts/<target>/.
+# New inputs go to fuzz/runs/<target>/ (the seeds in fuzz/corpus/<target>/ are read, not
+# changed); logs to fuzz/runs/logs/<target>.log; findings to fuzz/artifacts/<target>/.
 #
 # Usage (from the repository root or fuzz/): fuzz/run_all.sh [SECONDS] [TARGET...]
 set -uo pipefail
@@ -14,16 +14,16 @@ targets=("$@")
 if [ ${#targets[@]} -eq 0 ]; then
   mapfile -t targets < <(cargo +nightly fuzz list)
 fi
-mkdir -p work/logs
+mkdir -p runs/logs
 for t in "${targets[@]}"; do
-  mkdir -p "work/$t"
-  nice -n 15 cargo +nightly fuzz run "$t" "work/$t" "corpus/$t" -- \
+  mkdir -p "runs/$t"
+  nice -n 15 cargo +nightly fuzz run "$t" "runs/$t" "corpus/$t" -- \
     -max_total_time="$seconds" -rss_limit_mb=2048 -timeout=10 -print_final_stats=1 \
-    > "work/logs/$t.log" 2>&1
+    > "runs/logs/$t.log" 2>&1
   status=$?
-  done_line=$(grep -E '^#[0-9]+[[:space:]]+DONE' "work/logs/$t.log" | tail -1)
-  execs=$(grep -E '^stat::number_of_executed_units' "work/logs/$t.log" | awk '{print $2}')
-  secs=$(grep -E 'Done [0-9]+ runs in' "work/logs/$t.log" | sed -E 's/.*in ([0-9]+) second.*/\1/')
+  done_line=$(grep -E '^#[0-9]+[[:space:]]+DONE' "runs/logs/$t.log" | tail -1)
+  execs=$(grep -E '^stat::number_of_executed_units' "runs/logs/$t.log" | awk '{print $2}')
+  secs=$(grep -E 'Done [0-9]+ runs in' "runs/logs/$t.log" | sed -E 's/.*in ([0-9]+) second.*/\1/')
   found=$(ls "artifacts/$t" 2>/dev/null | wc -l)
   echo "$t: exit $status, ${execs:-?} executions in ${secs:-?} s, ${done_line#*DONE}, findings: $found"
 done
