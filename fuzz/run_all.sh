@@ -14,10 +14,13 @@ targets=("$@")
 if [ ${#targets[@]} -eq 0 ]; then
   mapfile -t targets < <(cargo +nightly fuzz list)
 fi
+# Built once, then the binaries are run: edits made while it fuzzes do not rebuild them.
+nice -n 15 cargo +nightly fuzz build || exit 2
+bin="target/$(rustc +nightly -vV | sed -n 's/^host: //p')/release"
 mkdir -p runs/logs
 for t in "${targets[@]}"; do
-  mkdir -p "runs/$t"
-  nice -n 15 cargo +nightly fuzz run "$t" "runs/$t" "corpus/$t" -- \
+  mkdir -p "runs/$t" "artifacts/$t"
+  nice -n 15 "$bin/$t" "runs/$t" "corpus/$t" -artifact_prefix="artifacts/$t/" \
     -max_total_time="$seconds" -rss_limit_mb=2048 -timeout=10 -print_final_stats=1 \
     > "runs/logs/$t.log" 2>&1
   status=$?
