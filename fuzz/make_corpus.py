@@ -3,8 +3,8 @@
 data (tests/data), standard library only. Small on purpose (a few hundred bytes to a few KB per
 seed, under 150 KB in all): libFuzzer mutates small inputs fastest, and every format feature
 (binary and text bodies, both byte orders, normals, colours, faces, compression) is in a seed.
-The last seeds of some targets are inputs that must be rejected (a misaligned ASCII PLY, a
-non-rigid ground truth): error paths are fuzzed too.
+The last seeds of some targets are inputs that must be rejected (a misaligned ASCII PLY, CR
+line endings, a non-rigid ground truth): error paths are fuzzed too.
 
 Run from the repository root: python3 fuzz/make_corpus.py
 """
@@ -56,10 +56,11 @@ def main():
     put("ply", "ascii_normals_colours_face.ply", ply_header("ascii", 6, props, face) + body + "3 0 1 2\n")
     put("ply", "binary_be_double_8.ply", ply_header("binary_big_endian", 8, [("double", c) for c in "xyz"]).encode()
         + b"".join(struct.pack(">3d", *p) for p in pts[:8]))
-    # Rejected: one value too many on the second line (issue 14, item 2).
+    # Rejected: one value too many on the second line (issue 14, item 2), CR line endings.
     lines = [f"{x} {y} {z}" for x, y, z in pts[:4]]
     lines[1] += " 7"
     put("ply", "misaligned_ascii.ply", ply_header("ascii", 4, xyz) + "\n".join(lines) + "\n")
+    put("ply", "cr_line_endings.ply", ply_header("ascii", 3, xyz).replace("\n", "\r") + "\r".join(lines[2:] + lines[:1]) + "\r")
 
     # PCD: the header of tests/data/formats/open3d_ascii.pcd with 20 of its points, as ascii and
     # binary; its compressed twin as it is.
@@ -79,6 +80,7 @@ def main():
     rows = (DATA / "fpfh_golden" / "input.txt").read_text().splitlines()[:20]
     put("xyz", "six_columns_20.xyz", "\n".join(rows) + "\n")
     put("xyz", "commas_comments.xyz", "# seed\n" + "\n".join(",".join(r.split()[:3]) for r in rows[:5]) + "\n// end\n")
+    put("xyz", "cr_line_endings.xyz", "\r".join(" ".join(r.split()[:3]) for r in rows[:5]) + "\r")
 
     # NPY: (N, 3) float32 little-endian, float64 big-endian Fortran order, version 2.0.
     def npy(descr, fortran, values, n, version=1):

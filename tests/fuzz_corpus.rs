@@ -24,8 +24,10 @@ fn corpus(target: &str) -> Vec<PathBuf> {
 /// The seeds that must be rejected, by file name, with a word of the message.
 /// Every other seed is valid, except the inputs that libFuzzer found (`crash-*`, `timeout-*`,
 /// `oom-*`), added as regressions.
-const REJECTED: [(&str, &str); 2] = [
+const REJECTED: [(&str, &str); 4] = [
     ("misaligned_ascii.ply", "PLY line 10: vertex 1 has more values"),
+    ("cr_line_endings.ply", "the file uses CR line endings"),
+    ("cr_line_endings.xyz", "the file uses CR line endings"),
     ("non_rigid.tsv", "not a rigid transform"),
 ];
 

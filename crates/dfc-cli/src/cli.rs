@@ -22,7 +22,7 @@ pub struct Cli {
     #[arg(long, global = true, value_name = "FILE.toml")]
     pub config: Option<PathBuf>,
     /// Worker threads (default: all cores).
-    #[arg(long, global = true, value_name = "N")]
+    #[arg(long, allow_negative_numbers = true, global = true, value_name = "N")]
     pub threads: Option<usize>,
     /// The command.
     #[command(subcommand)]
@@ -89,16 +89,16 @@ pub struct PipelineArgs {
     #[arg(long, value_name = "NAME")]
     pub preset: Option<Preset>,
     /// Voxel size in metres (default: from the preset, or chosen from the clouds).
-    #[arg(long, value_name = "METRES")]
+    #[arg(long, allow_negative_numbers = true, value_name = "METRES")]
     pub voxel_size_m: Option<f64>,
     /// Inlier threshold tau in metres (default: 2 x voxel).
-    #[arg(long, value_name = "METRES")]
+    #[arg(long, allow_negative_numbers = true, value_name = "METRES")]
     pub inlier_threshold_m: Option<f64>,
     /// Skip the ICP refinement.
     #[arg(long)]
     pub no_refine: bool,
     /// Seed of every random choice.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub seed: Option<u64>,
     /// Method dfc: the ONNX model (default: the shipped dfc_indoor.onnx, or dfc_outdoor.onnx
     /// when tau >= 0.3 m). Without --method it selects method dfc.
@@ -158,7 +158,7 @@ pub struct EvalArgs {
     #[arg(long, value_name = "A,B", value_delimiter = ',')]
     pub datasets: Vec<String>,
     /// Only the first N pairs.
-    #[arg(long, value_name = "N")]
+    #[arg(long, allow_negative_numbers = true, value_name = "N")]
     pub limit: Option<usize>,
     /// Write one picture per pair and method into DIR (created): NAME_METHOD.png, as
     /// `dfc register --render` draws it.
@@ -199,7 +199,7 @@ pub struct SolveArgs {
     /// Correspondences: an (N, 6) float .npy, or text with six numbers per line.
     pub correspondences: PathBuf,
     /// Inlier threshold tau, metres (10 cm for indoor scans, 60 cm for outdoor ones).
-    #[arg(long, value_name = "METRES")]
+    #[arg(long, allow_negative_numbers = true, value_name = "METRES")]
     pub inlier_threshold_m: f64,
     /// Solver: sc2 (second-order consistency, the default), geometric, dfc or ransac.
     #[arg(long, value_name = "NAME", value_parser = method)]
@@ -211,7 +211,7 @@ pub struct SolveArgs {
     #[arg(long, value_name = "FILE")]
     pub gt: Option<PathBuf>,
     /// Seed of every random choice.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub seed: Option<u64>,
 }
 
@@ -234,17 +234,17 @@ pub struct SynthArgs {
     #[arg(long, value_name = "KIND", default_value = "indoor")]
     pub kind: String,
     /// Number of pairs to generate.
-    #[arg(long, value_name = "N", required_unless_present_any = ["stats", "from_real", "sequence"])]
+    #[arg(long, allow_negative_numbers = true, value_name = "N", required_unless_present_any = ["stats", "from_real", "sequence"])]
     pub pairs: Option<usize>,
     /// Instead of pairs, one multiway sequence of N fragments (needs --kind indoor): a camera
     /// walk through one generated room that comes back to where it started, each fragment in
     /// its first camera's frame: DIR/sequence.tsv (name, cloud, world_from_fragment),
     /// DIR/overlaps.tsv (every pair's overlap at the true poses) and DIR/clouds/frag_*.ply.
-    #[arg(long, value_name = "N", conflicts_with_all = ["pairs", "overlap", "stats", "from_real"])]
+    #[arg(long, allow_negative_numbers = true, value_name = "N", conflicts_with_all = ["pairs", "overlap", "stats", "from_real"])]
     pub sequence: Option<usize>,
     /// With --sequence: depth frames fused per fragment, spread over its part of the walk
     /// [default: 15].
-    #[arg(long, value_name = "K", requires = "sequence")]
+    #[arg(long, allow_negative_numbers = true, value_name = "K", requires = "sequence")]
     pub frames_per_fragment: Option<usize>,
     /// Accepted overlap range LO-HI, fractions (default: 0.3-1 indoor and object, 0-1 outdoor;
     /// 0.1-0.3 with --from-real). Indoor pairs are labelled 3dmatch (overlap >= 0.3) or 3dlomatch.
@@ -257,21 +257,39 @@ pub struct SynthArgs {
     pub from_real: Option<PathBuf>,
     /// With --from-real: crops made from each manifest row (crops that cannot reach the
     /// overlap range are skipped and reported).
-    #[arg(long, value_name = "N", default_value_t = 4, requires = "from_real")]
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "N",
+        default_value_t = 4,
+        requires = "from_real"
+    )]
     pub crops_per_pair: usize,
     /// With --from-real: per-dataset crop counts overriding --crops-per-pair, by the input
     /// rows' dataset label, for example `3dmatch=6,kitti=6,object=2` (0 leaves a dataset out).
     #[arg(long, value_name = "LABEL=N,...", requires = "from_real")]
     pub dataset_crops: Option<String>,
     /// With --from-real: the least fraction of its points each cropped cloud keeps.
-    #[arg(long, value_name = "FRACTION", default_value_t = 0.3, requires = "from_real")]
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "FRACTION",
+        default_value_t = 0.3,
+        requires = "from_real"
+    )]
     pub min_keep: f64,
     /// With --from-real: voxelise the clouds at this many protocol voxels (the row's voxel_m)
     /// before cropping, to keep the files small (0: keep every point).
-    #[arg(long, value_name = "VOXELS", default_value_t = 0.5, requires = "from_real")]
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "VOXELS",
+        default_value_t = 0.5,
+        requires = "from_real"
+    )]
     pub downsample_voxels: f64,
     /// Master seed: the same seed and options give byte-identical files.
-    #[arg(long, value_name = "S", default_value_t = 0)]
+    #[arg(long, allow_negative_numbers = true, value_name = "S", default_value_t = 0)]
     pub seed: u64,
     /// Output folder (created): DIR/pairs.tsv (DIR/sequence.tsv with --sequence) and DIR/clouds/*.ply.
     #[arg(long, value_name = "DIR", required_unless_present = "stats")]

@@ -170,13 +170,17 @@ fn cases() -> Vec<Case> {
                 "prop.ply",
                 "ply\nformat ascii 1.0\nelement vertex 2\nproperty float x y\nproperty float z\nend_header\n0 0 0\n1 1 1\n",
             ),
-            &["prop.ply", "invalid PLY header"],
+            &[
+                "prop.ply",
+                "PLY header line 4: expected `property <type> <name>`",
+                "found `property float x y`",
+            ],
         ),
         case(
             "PLY: an unknown header keyword",
             &["register", "{dir}/keyword.ply", "{good}"],
             file("keyword.ply", "ply\nformat ascii 1.0\nelemnt vertex 2\nend_header\n"),
-            &["keyword.ply", "invalid PLY header"],
+            &["keyword.ply", "PLY header line 3: `elemnt` is not a header keyword"],
         ),
         case(
             "PLY: a header without end_header",
@@ -212,7 +216,7 @@ fn cases() -> Vec<Case> {
             "PLY: CR-only line endings",
             &["register", "{dir}/cr.ply", "{good}"],
             file("cr.ply", ply_ascii(1, "0 0 0\n").replace('\n', "\r")),
-            &["cr.ply", "the first line is not `ply`"],
+            &["cr.ply", "the file uses CR line endings"],
         ),
         // PLY bodies.
         case(
@@ -255,7 +259,7 @@ fn cases() -> Vec<Case> {
             "PLY: a cloud spanning +-3e38 m",
             &["register", "{dir}/huge.ply", "{good}"],
             file("huge.ply", huge),
-            &["huge.ply", "inf x inf x inf"],
+            &["huge.ply", "the cloud's extent is too large", "6.000e38 x 6.000e38 x 6.000e38 m"],
         ),
         // PCD.
         case(
@@ -317,7 +321,7 @@ fn cases() -> Vec<Case> {
             "XYZ: CR-only line endings",
             &["register", "{dir}/cr.xyz", "{good}"],
             file("cr.xyz", "0 0 0\r1 0 0\r0 1 0\r0 0 1\r"),
-            &["cr.xyz", "after downsampling"],
+            &["cr.xyz", "the file uses CR line endings"],
         ),
         // NPY.
         case(
@@ -377,7 +381,7 @@ fn cases() -> Vec<Case> {
             "eval: a binary file as the manifest",
             &["eval", "{dir}/binary.tsv"],
             file("binary.tsv", binary_blob(3000)),
-            &["binary.tsv", "stream did not contain valid UTF-8"],
+            &["binary.tsv", "not a text file (binary data at byte"],
         ),
         case(
             "eval: a header-only manifest",
@@ -431,7 +435,7 @@ fn cases() -> Vec<Case> {
             "batch: a binary file as the manifest",
             &["batch", "{dir}/binary.tsv"],
             file("binary.tsv", binary_blob(3000)),
-            &["binary.tsv"],
+            &["binary.tsv", "not a text file (binary data at byte"],
         ),
         // Settings.
         case(
@@ -489,10 +493,16 @@ fn cases() -> Vec<Case> {
             &["c.toml", "TOML parse error at line 2"],
         ),
         case(
-            "config: not TOML",
+            "config: a binary file",
             &["register", "{good}", "{good}", "--config", "{dir}/c.toml"],
             file("c.toml", binary_blob(500)),
-            &["c.toml"],
+            &["c.toml", "not a text file"],
+        ),
+        case(
+            "config: not TOML",
+            &["register", "{good}", "{good}", "--config", "{dir}/c.toml"],
+            file("c.toml", "[solver\n"),
+            &["c.toml", "TOML parse error at line 1"],
         ),
         case(
             "--threads 5000",
@@ -502,16 +512,28 @@ fn cases() -> Vec<Case> {
         ),
         case("--threads 5000 config", &["--threads", "5000", "config"], vec![], &["--threads"]),
         case(
+            "--threads -1",
+            &["--threads", "-1", "config"],
+            vec![],
+            &["invalid value '-1' for '--threads <N>'"],
+        ),
+        case(
+            "--inlier-threshold-m nan",
+            &["register", "{good}", "{good}", "--inlier-threshold-m", "NaN"],
+            vec![],
+            &["--inlier-threshold-m must be a positive number of metres, got NaN"],
+        ),
+        case(
             "--voxel-size-m -1",
             &["register", "{good}", "{good}", "--voxel-size-m", "-1"],
             vec![],
-            &["unexpected argument '-1'"],
+            &["--voxel-size-m must be a positive number of metres, got -1"],
         ),
         case(
             "--voxel-size-m=-1",
             &["register", "{good}", "{good}", "--voxel-size-m=-1"],
             vec![],
-            &["preprocess.voxel_size_m", "positive"],
+            &["--voxel-size-m must be a positive number of metres, got -1"],
         ),
         case(
             "--voxel-size-m 1e-6 on a 10 m cloud",

@@ -9,6 +9,12 @@ pub type Point = [f32; 3];
 /// hold.
 pub type Rgb = [u8; 3];
 
+/// The largest extent a cloud may have along an axis, metres (1000 km): far more than any scan
+/// or map that is registered as one piece, and where an f32 coordinate relative to the cloud's
+/// origin still resolves 6 cm. A larger extent is a corrupt file (values of 1e38) or coordinates
+/// in another unit; [`PointCloud::validate`] refuses it, so no stage sees an infinite extent.
+pub const MAX_EXTENT_M: f64 = 1e6;
+
 /// A point cloud: positions and, optionally, unit normals and colours of the same length.
 ///
 /// Positions are f32 relative to `origin_m` (f64): the point's coordinates in the cloud's own
@@ -101,8 +107,9 @@ impl PointCloud {
         self.points.is_empty()
     }
 
-    /// Checks that the cloud is non-empty, that every coordinate is finite and, if normals or
-    /// colours are present, that there is one per point. `what` names the cloud in the message (a path or
+    /// Checks that the cloud is non-empty, that every coordinate is finite, that it spans at most
+    /// [`MAX_EXTENT_M`] along each axis and, if normals or colours are present, that there is one
+    /// per point. `what` names the cloud in the message (a path or
     /// "source").
     ///
     /// # Errors
@@ -116,6 +123,15 @@ impl PointCloud {
                 "point {i} has a non-finite coordinate {:?} (NaN or infinite): {what}",
                 self.points[i]
             )));
+        }
+        if let Some((lo, hi)) = self.bounds() {
+            let extent = [0, 1, 2].map(|k| f64::from(hi[k]) - f64::from(lo[k]));
+            if extent.iter().any(|&e| e > MAX_EXTENT_M) {
+                return Err(Error::InvalidInput(format!(
+                    "the cloud's extent is too large: it spans {:.3e} x {:.3e} x {:.3e} m, more than {MAX_EXTENT_M:.0e} m along an axis (a corrupt file, or coordinates not in metres): {what}",
+                    extent[0], extent[1], extent[2]
+                )));
+            }
         }
         if let Some(n) = &self.normals
             && n.len() != self.points.len()
@@ -199,5 +215,24 @@ impl Correspondences {
     #[must_use]
     pub fn is_empty(&self) -> bool {
         self.source.is_empty()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Issue 14, item 8: a cloud spanning +-3e38 m is refused for its extent, naming it.
+    #[test]
+    fn validate_refuses_an_extent_beyond_a_thousand_kilometres() {
+        let huge = PointCloud::new(vec![[0.0; 3], [3e38, 0.0, 0.0], [-3e38, 1.0, 0.0]]);
+        let m = huge.validate("huge.ply").unwrap_err().to_string();
+        assert!(m.contains("the cloud's extent is too large") && m.contains("6.000e38 x 1.000e0"), "{m}");
+        assert!(m.ends_with(": huge.ply"), "{m}");
+        let survey =
+            PointCloud::from_f64(&[[455_000.0, 5_430_000.0, 100.0], [456_000.0, 5_431_000.0, 90.0]], None);
+        survey.validate("survey.las").unwrap();
+        let wide = PointCloud::new(vec![[0.0; 3], [1.5e6, 0.0, 0.0]]);
+        assert!(wide.validate("wide").is_err());
     }
 }

@@ -27,7 +27,7 @@ pub struct EvaluateArgs {
     #[arg(long, value_name = "T.txt")]
     pub transform: PathBuf,
     /// A moved source point is paired with its nearest target point when closer than this, metres.
-    #[arg(long, value_name = "METRES")]
+    #[arg(long, allow_negative_numbers = true, value_name = "METRES")]
     pub threshold_m: f64,
 }
 

@@ -48,7 +48,7 @@ pub fn run(cli: &Cli) -> Result<u8> {
 pub fn build_config(cli: &Cli, p: &PipelineArgs) -> Result<Config> {
     let mut config = match (&cli.config, &p.preset) {
         (Some(path), _) => {
-            let text = std::fs::read_to_string(path)
+            let text = dfc_core::io::read_text(path, "a TOML config file")
                 .with_context(|| format!("cannot read the config file {}", path.display()))?;
             let mut c =
                 Config::from_toml(&text).with_context(|| format!("in the config file {}", path.display()))?;
@@ -64,6 +64,14 @@ pub fn build_config(cli: &Cli, p: &PipelineArgs) -> Result<Config> {
         (None, Some(preset)) => Config::preset(*preset),
         (None, None) => Config::default(),
     };
+    for (flag, value) in [("--voxel-size-m", p.voxel_size_m), ("--inlier-threshold-m", p.inlier_threshold_m)]
+    {
+        if let Some(v) = value
+            && !(v.is_finite() && v > 0.0)
+        {
+            anyhow::bail!("{flag} must be a positive number of metres, got {v}");
+        }
+    }
     if let Some(v) = p.voxel_size_m {
         config.preprocess.voxel_size_m = Some(v);
     }

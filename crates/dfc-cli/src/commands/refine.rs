@@ -35,17 +35,17 @@ pub struct RefineArgs {
     /// Points farther apart are not paired, metres; also the threshold of the reported fitness
     /// (default: 2 x the voxel size dfc register would choose, its inlier threshold; with
     /// --voxel-size-m, 2 x that).
-    #[arg(long, value_name = "METRES")]
+    #[arg(long, allow_negative_numbers = true, value_name = "METRES")]
     pub threshold_m: Option<f64>,
     /// Most iterations.
-    #[arg(long, value_name = "N", default_value_t = RefineParams::default().max_iterations)]
+    #[arg(long, allow_negative_numbers = true, value_name = "N", default_value_t = RefineParams::default().max_iterations)]
     pub max_iterations: usize,
     /// Downsample both clouds first to one point per voxel of this size, metres (default: the
     /// clouds as given).
-    #[arg(long, value_name = "METRES")]
+    #[arg(long, allow_negative_numbers = true, value_name = "METRES")]
     pub voxel_size_m: Option<f64>,
     /// Nearest neighbours of each point for the normals (point-to-plane) and covariances (gicp).
-    #[arg(long, value_name = "K", default_value_t = RefineParams::default().num_neighbors)]
+    #[arg(long, allow_negative_numbers = true, value_name = "K", default_value_t = RefineParams::default().num_neighbors)]
     pub neighbors: usize,
     /// Write the source, moved by the refined pose into the target frame, to this PLY file.
     #[arg(long, value_name = "ALIGNED.ply")]

@@ -13,7 +13,7 @@ use crate::output::{RegisterData, matrix_text, record};
 
 /// Reads a ground-truth file: 16 numbers (a 4x4 matrix, row-major), any whitespace.
 pub fn read_gt(path: &Path) -> Result<Transform> {
-    let text = std::fs::read_to_string(path)
+    let text = dfc_core::io::read_text(path, "a text file of 16 numbers (a 4x4 transform)")
         .with_context(|| format!("cannot read the ground-truth file {}", path.display()))?;
     let nums: Vec<f64> = text
         .split_whitespace()

@@ -22,6 +22,7 @@ pub fn read_correspondences(path: &Path) -> Result<Correspondences> {
         let (_, v) = super::npy::parse_npy_matrix(&bytes, path, 6)?;
         v.chunks_exact(6).map(|r| ([r[0], r[1], r[2]], [r[3], r[4], r[5]])).unzip()
     } else {
+        super::check_line_endings(&bytes, path)?;
         let text = String::from_utf8_lossy(&bytes);
         let mut pairs = Vec::new();
         for (i, line) in text.lines().enumerate() {

@@ -83,7 +83,7 @@ pub(crate) fn parse_transform(text: &str, what: &str, line: usize, path: &Path) 
 /// [`Error::Io`] if the file cannot be read, [`Error::Format`] for another header or a row with
 /// another number of fields (naming its line).
 pub(crate) fn read_tsv(path: &Path, header: &str) -> Result<Vec<(usize, Vec<String>)>> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = super::read_text(path, "a tab-separated text file")?;
     let mut lines = text.lines().enumerate();
     let found: Vec<&str> =
         lines.next().map(|(_, l)| l.split('\t').map(str::trim).collect()).unwrap_or_default();
@@ -181,7 +181,7 @@ pub fn format_pairs_tsv(pairs: &[PairSpec], base: &Path) -> String {
 /// # Errors
 /// [`Error::Io`] / [`Error::Format`] for an unreadable or malformed `gt.log`.
 pub fn read_gt_log(gt_log: &Path, fragments: &Path) -> Result<Vec<PairSpec>> {
-    let text = std::fs::read_to_string(gt_log).map_err(|e| Error::io(gt_log, e))?;
+    let text = super::read_text(gt_log, "a 3DMatch gt.log")?;
     let dataset = if gt_log.to_string_lossy().to_ascii_lowercase().contains("3dlomatch") {
         "3dlomatch"
     } else {
@@ -306,7 +306,7 @@ pub const BATCH_OPTIONAL_COLUMNS: [&str; 5] =
 /// [`Error::Io`] if it cannot be read, [`Error::Format`] for a header without a required column
 /// or with an unknown or repeated one, and naming the line of a malformed row.
 pub fn read_pairs_tsv_columns(path: &Path) -> Result<Vec<BatchPairSpec>> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = super::read_text(path, "a tab-separated manifest")?;
     let base = path.parent().unwrap_or_else(|| Path::new("."));
     let mut lines = text.lines().enumerate();
     let header: Vec<&str> =

@@ -61,6 +61,44 @@ pub fn read_cloud(path: impl AsRef<Path>) -> Result<PointCloud> {
     Ok(cloud)
 }
 
+/// Reads a text file (a manifest, a sequence, a `gt.log`, a transform, a config file) for a
+/// reader that splits it into lines; `what` says what the file should be, for the messages.
+///
+/// # Errors
+/// [`Error::Io`] if it cannot be read; [`Error::Format`] naming the file if it is not text (a NUL
+/// byte or invalid UTF-8: a binary file given by mistake), or if its lines end in CR alone
+/// ([`check_line_endings`]).
+pub fn read_text(path: &Path, what: &str) -> Result<String> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let binary = |at: usize| {
+        Error::format(path, format!("not a text file (binary data at byte {at}); expected {what}"))
+    };
+    if let Some(at) = bytes.iter().position(|&c| c == 0) {
+        return Err(binary(at));
+    }
+    let text = String::from_utf8(bytes).map_err(|e| binary(e.utf8_error().valid_up_to()))?;
+    check_line_endings(text.as_bytes(), path)?;
+    Ok(text)
+}
+
+/// Rejects text whose lines end in CR alone (classic Mac OS): every reader here splits lines
+/// at LF (CRLF is fine), so such a file would be one long line, misread or rejected for the
+/// wrong reason. The test: the first line (up to the first LF, less one trailing CR) holds a CR.
+///
+/// # Errors
+/// [`Error::Format`] naming the file and the fix.
+pub fn check_line_endings(text: &[u8], path: &Path) -> Result<()> {
+    let first = text.split(|&c| c == b'\n').next().unwrap_or_default();
+    let first = first.strip_suffix(b"\r").unwrap_or(first);
+    if first.contains(&b'\r') {
+        return Err(Error::format(
+            path,
+            "the file uses CR line endings (classic Mac OS), expected LF or CRLF; convert it, e.g. with `tr '\\r' '\\n'`",
+        ));
+    }
+    Ok(())
+}
+
 /// Checks before writing `path` that [`write_cloud`] knows its extension, so that a command can
 /// refuse a bad `--output` before it does any work.
 ///
@@ -171,6 +209,36 @@ mod tests {
         assert!(m.contains("`.xyz`"), "{m}");
         let m = read_cloud(dir.path().join("cloud.obj")).unwrap_err().to_string();
         assert!(m.contains(".bin") && m.contains(".laz") && m.contains("cloud.obj"), "{m}");
+    }
+
+    /// Issue 14, item 8: CR-only line endings and binary files given for text are named as such.
+    #[test]
+    fn cr_line_endings_and_binary_text_files() {
+        let dir = tempfile::tempdir().unwrap();
+        let cr = "ply\rformat ascii 1.0\relement vertex 1\rproperty float x\rproperty float y\rproperty float z\rend_header\r0 0 0\r";
+        for (name, bytes) in
+            [("cr.ply", cr), ("cr.xyz", "0 0 0\r1 0 0\r0 1 0\r"), ("cr.pcd", "# .PCD v0.7\rVERSION 0.7\r")]
+        {
+            let path = dir.path().join(name);
+            std::fs::write(&path, bytes).unwrap();
+            let m = read_cloud(&path).unwrap_err().to_string();
+            assert!(m.contains("the file uses CR line endings") && m.contains(name), "{m}");
+        }
+        // CRLF and a last line ending in CR are fine.
+        let path = dir.path().join("crlf.xyz");
+        std::fs::write(&path, "0 0 0\r\n1 0 0\r\n0 1 0\r").unwrap();
+        assert_eq!(read_cloud(&path).unwrap().len(), 3);
+        let path = dir.path().join("pairs.tsv");
+        std::fs::write(&path, b"name\tsource\x00\xff\n").unwrap();
+        let m = read_text(&path, "a manifest").unwrap_err().to_string();
+        assert!(
+            m.contains("not a text file (binary data at byte 11); expected a manifest")
+                && m.contains("pairs.tsv"),
+            "{m}"
+        );
+        std::fs::write(&path, b"name\xff\n").unwrap();
+        let m = read_text(&path, "a manifest").unwrap_err().to_string();
+        assert!(m.contains("binary data at byte 4"), "{m}");
     }
 
     #[test]

@@ -98,6 +98,7 @@ impl Collected {
 /// compressed data is corrupt or does not decompress to the declared size, or if an ascii body
 /// has text where a number belongs (the message names the line).
 pub fn parse_pcd(bytes: &[u8], path: &Path) -> Result<PointCloud> {
+    super::check_line_endings(bytes, path)?;
     let header = parse_header(bytes, path)?;
     let body = bytes.get(header.body_start..).unwrap_or_default();
     // Token index (ascii) and byte offset (binary) of each field.

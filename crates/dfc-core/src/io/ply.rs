@@ -265,11 +265,15 @@ fn parse_header(bytes: &[u8], path: &Path) -> Result<Header> {
         };
         line_no += 1;
         let line = line.trim_ascii_end();
-        if line_no == 1 && line != b"ply" {
-            return Err(fmt("not a PLY file: the first line is not `ply`".into()));
-        }
-        if line == b"end_header" {
+        if line_no == 1 {
+            super::check_line_endings(bytes, path)?;
+            if line != b"ply" {
+                return Err(fmt("not a PLY file: the first line is not `ply`".into()));
+            }
+        } else if line == b"end_header" {
             break next;
+        } else {
+            check_header_line(line, line_no, path)?;
         }
         let is_keyword = |kw: &[u8]| {
             line.strip_prefix(kw).is_some_and(|r| r.first().is_some_and(|&c| c == b' ' || c == b'\t'))
@@ -293,8 +297,12 @@ fn parse_header(bytes: &[u8], path: &Path) -> Result<Header> {
     let parsed = ply_rs::parser::Parser::<ply_rs::ply::DefaultElement>::new()
         .read_header(&mut reader)
         .map_err(|e| {
-            let msg = e.to_string().replace("\n\t", "; ").replace('\n', "; ");
-            fmt(format!("invalid PLY header: {msg}"))
+            // Every line passed `check_header_line`, so what is left is the header as a whole
+            // (no `format` line, say); ply-rs's first line says which, its parser state is not
+            // kept.
+            let msg = e.to_string();
+            let first = msg.lines().next().unwrap_or_default().trim_end_matches('.');
+            fmt(format!("invalid PLY header ({first})"))
         })?;
 
     let elements: Vec<Element> = parsed
@@ -332,6 +340,71 @@ fn parse_header(bytes: &[u8], path: &Path) -> Result<Header> {
         }
     }
     Ok(Header { encoding: parsed.encoding, elements, body_start, line_count: line_no })
+}
+
+/// The scalar type names of the PLY header grammar (as `ply-rs` accepts them).
+const PLY_SCALARS: [&str; 16] = [
+    "char", "uchar", "short", "ushort", "int", "uint", "float", "double", "int8", "uint8", "int16", "uint16",
+    "int32", "uint32", "float32", "float64",
+];
+
+/// Checks one header line (after the first) against the PLY header grammar, so that a
+/// malformed line is reported in our words (the line, what was expected, what was found) rather
+/// than as `ply-rs`'s parser state.
+fn check_header_line(line: &[u8], line_no: usize, path: &Path) -> Result<()> {
+    let words: Vec<&[u8]> = line.split(|&c| c == b' ' || c == b'\t').filter(|w| !w.is_empty()).collect();
+    let Some((&keyword, rest)) = words.split_first() else {
+        return Err(Error::format(path, format!("PLY header line {line_no} is empty")));
+    };
+    let found = || show_token(line);
+    let expected = |what: &str| {
+        Error::format(path, format!("PLY header line {line_no}: expected `{what}`, found `{}`", found()))
+    };
+    let is_ident = |w: &[u8]| {
+        w.first().is_some_and(|c| c.is_ascii_alphabetic() || *c == b'_')
+            && w.iter().all(|c| c.is_ascii_alphanumeric() || *c == b'_' || *c == b'-')
+    };
+    let is_uint = |w: &[u8]| !w.is_empty() && w.iter().all(u8::is_ascii_digit);
+    let is_scalar = |w: &[u8]| PLY_SCALARS.iter().any(|s| s.as_bytes() == w);
+    match keyword {
+        b"comment" | b"obj_info" => Ok(()),
+        b"format" => {
+            let version_ok = |v: &[u8]| {
+                let mut parts = v.splitn(2, |&c| c == b'.');
+                parts.next().is_some_and(is_uint) && parts.next().is_some_and(is_uint)
+            };
+            match rest {
+                [enc, v]
+                    if matches!(*enc, b"ascii" | b"binary_little_endian" | b"binary_big_endian")
+                        && version_ok(v) =>
+                {
+                    Ok(())
+                }
+                _ => Err(expected("format ascii|binary_little_endian|binary_big_endian 1.0")),
+            }
+        }
+        b"element" => match rest {
+            [name, count] if is_ident(name) && is_uint(count) => Ok(()),
+            _ => Err(expected("element <name> <count>")),
+        },
+        b"property" => match rest {
+            [ty, name] if is_scalar(ty) && is_ident(name) => Ok(()),
+            [list, count, item, name]
+                if *list == b"list" && is_scalar(count) && is_scalar(item) && is_ident(name) =>
+            {
+                Ok(())
+            }
+            _ => Err(expected("property <type> <name>` or `property list <count type> <item type> <name>")),
+        },
+        b"ply" | b"end_header" => Err(expected(&String::from_utf8_lossy(keyword))),
+        _ => Err(Error::format(
+            path,
+            format!(
+                "PLY header line {line_no}: `{}` is not a header keyword (expected format, comment, obj_info, element, property or end_header)",
+                show_token(keyword)
+            ),
+        )),
+    }
 }
 
 /// Rejects a header line with a run of digits that does not fit a `u64` (ply-rs would panic).
@@ -1080,12 +1153,42 @@ mod tests {
     fn not_a_ply_and_garbage_headers() {
         assert!(err_msg(b"solid cube\nfacet normal 0 0 1\n").contains("not a PLY"));
         assert!(err_msg(&[0x93, 0xff, 0x00, 0x10, b'\n']).contains("not a PLY"));
-        let m = err_msg(b"ply\nformat ascii 1.0\nelement vertex 1\nbogus line\nend_header\n1 2 3\n");
-        assert!(m.contains("invalid PLY header"), "{m}");
-        let m = err_msg(b"ply\nelement vertex 1\nproperty float x\nend_header\n1\n");
-        assert!(m.contains("invalid PLY header"), "{m}");
-        let m = err_msg(b"ply\nformat ascii 1.0\nproperty float x\nend_header\n1\n");
-        assert!(m.contains("invalid PLY header"), "{m}");
+        // Issue 14, item 8: in our words (the line, what was expected, what was found), never
+        // ply-rs's parser state.
+        for (header, want) in [
+            (
+                &b"ply\nformat ascii 1.0\nelement vertex 1\nbogus line\nend_header\n1 2 3\n"[..],
+                "PLY header line 4: `bogus` is not a header keyword",
+            ),
+            (
+                b"ply\nformat ascii 1.0\nelement vertex 2\nproperty float x y\nend_header\n",
+                "PLY header line 4: expected `property <type> <name>` or `property list <count type> \
+                 <item type> <name>`, found `property float x y`",
+            ),
+            (
+                b"ply\nformat ascii 1.0\nelemnt vertex 2\nend_header\n",
+                "line 3: `elemnt` is not a header keyword",
+            ),
+            (
+                b"ply\nformat ascii 1.0\nelement vertex -2\nend_header\n",
+                "line 3: expected `element <name> <count>`",
+            ),
+            (
+                b"ply\nformat ascii\nend_header\n",
+                "line 2: expected `format ascii|binary_little_endian|binary_big_endian 1.0`",
+            ),
+            (
+                b"ply\nformat ascii 1.0\nproperty floot x\nend_header\n",
+                "line 3: expected `property <type> <name>`",
+            ),
+            (b"ply\nformat ascii 1.0\nend_header 2\n", "line 3: expected `end_header`"),
+            (b"ply\nelement vertex 1\nproperty float x\nend_header\n1\n", "invalid PLY header ("),
+            (b"ply\nformat ascii 1.0\nproperty float x\nend_header\n1\n", "invalid PLY header ("),
+        ] {
+            let m = err_msg(header);
+            assert!(m.contains(want), "expected `{want}` in: {m}");
+            assert!(!m.contains("ParseError") && !m.contains("LineCol"), "{m}");
+        }
     }
 
     #[test]

@@ -51,8 +51,7 @@ pub fn check_rigid(m: &[f64; 16]) -> std::result::Result<Transform, String> {
 /// [`Error::Io`] if the file cannot be read; [`Error::Format`] naming the file for a word that
 /// is not a number, another count than 16, or a matrix that is not rigid ([`check_rigid`]).
 pub fn read_transform(path: &Path) -> Result<Transform> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let text = String::from_utf8_lossy(&bytes);
+    let text = super::read_text(path, "a text file of 16 numbers (a 4x4 transform)")?;
     let mut nums = Vec::with_capacity(16);
     for word in text.split_whitespace() {
         let v = word.parse::<f64>().map_err(|_| {

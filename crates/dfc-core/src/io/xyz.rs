@@ -14,9 +14,10 @@ use crate::error::{Error, Result};
 ///
 /// # Errors
 /// [`Error::Format`] naming `path` and the (1-based) line if a line has fewer than three values
-/// or one of its first three values is not a number.
+/// or one of its first three values is not a number, or if the lines end in CR alone.
 pub fn parse_xyz(bytes: &[u8], path: &Path) -> Result<PointCloud> {
     let bytes = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(bytes); // UTF-8 byte-order mark
+    super::check_line_endings(bytes, path)?;
     let mut points = Vec::new();
     for (k, line) in bytes.split(|&c| c == b'\n').enumerate() {
         let line = line.trim_ascii();
