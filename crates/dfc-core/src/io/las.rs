@@ -34,6 +34,7 @@ pub fn parse_las(bytes: Vec<u8>, path: &Path) -> Result<PointCloud> {
     // header (u32, little-endian).
     let data_start = bytes.get(96..100).and_then(|b| b.try_into().ok()).map_or(0, u32::from_le_bytes);
     let len = (bytes.len() as u64).saturating_sub(u64::from(data_start));
+    check_laz_chunk_table(&bytes, data_start, path)?;
     let mut reader = Reader::new(Cursor::new(bytes)).map_err(fmt)?;
     let header = reader.header();
     let declared = header.number_of_points();
@@ -74,6 +75,53 @@ fn eight_bit(colors: &[[u16; 3]]) -> Option<Vec<Rgb>> {
     }
     let scale = |v: u16| -> u8 { if max <= 255 { v as u8 } else { ((u32::from(v) * 2 + 257) / 514) as u8 } };
     Some(colors.iter().map(|c| c.map(scale)).collect())
+}
+
+/// Checks the chunk count of a LAZ file's chunk table against the file's size before the `laz`
+/// crate allocates a table of that many entries (a corrupt count of 4 billion asks for 68 GB and
+/// aborts the process; found by fuzzing, `fuzz/corpus/las/crash-c4d938c3...`). Every chunk holds
+/// at least one compressed byte, so there are at most as many chunks as bytes. Where the table
+/// is looked for, as `laz` looks: the i64 at the start of the point data is its offset, or, if
+/// the writer could not go back to fill it in, the last 8 bytes of the file are. A table the
+/// crate will not find or cannot read is left to its own error.
+///
+/// # Errors
+/// [`Error::Format`] naming `path` for a chunk count larger than the file.
+fn check_laz_chunk_table(bytes: &[u8], data_start: u32, path: &Path) -> Result<()> {
+    // Bit 7 of the point data format (byte 104 of the header) marks LASzip compression.
+    let compressed = bytes.get(104).is_some_and(|&f| f & 0x80 != 0);
+    let i64_at = |at: usize| -> Option<i64> {
+        Some(i64::from_le_bytes(bytes.get(at..at.checked_add(8)?)?.try_into().ok()?))
+    };
+    let start = data_start as usize;
+    if !compressed {
+        return Ok(());
+    }
+    let Some(mut table) = i64_at(start) else { return Ok(()) };
+    if table <= i64::from(data_start) {
+        match bytes.len().checked_sub(8).and_then(i64_at) {
+            Some(at_end) if at_end > i64::from(data_start) => table = at_end,
+            _ => return Ok(()),
+        }
+    }
+    let Some(count) = usize::try_from(table)
+        .ok()
+        .and_then(|t| bytes.get(t.checked_add(4)?..t.checked_add(8)?))
+        .and_then(|b| b.try_into().ok())
+        .map(u32::from_le_bytes)
+    else {
+        return Ok(());
+    };
+    if count as usize > bytes.len() {
+        return Err(Error::format(
+            path,
+            format!(
+                "LAZ chunk table declares {count} chunks, more than the file's {} bytes can hold",
+                bytes.len()
+            ),
+        ));
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -164,6 +212,19 @@ mod tests {
         let laz = written_by_las(true);
         let m = msg(laz[..laz.len() / 2].to_vec());
         assert!(m.contains("cannot read LAS/LAZ"), "{m}");
+        // Issue 14, fuzzing: a chunk count of 4 billion is refused before the table is allocated.
+        let start = u32::from_le_bytes(laz[96..100].try_into().unwrap()) as usize;
+        let table = i64::from_le_bytes(laz[start..start + 8].try_into().unwrap()) as usize;
+        let mut huge = laz.clone();
+        huge[table + 4..table + 8].copy_from_slice(&u32::MAX.to_le_bytes());
+        let m = msg(huge);
+        assert!(m.contains("LAZ chunk table declares 4294967295 chunks"), "{m}");
+        let crash = std::fs::read(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../fuzz/corpus/las/crash-c4d938c38ff8ea5766229a604401106555322513"
+        ))
+        .unwrap();
+        assert!(msg(crash).contains("LAZ chunk table declares"));
     }
 
     mod fuzz {
