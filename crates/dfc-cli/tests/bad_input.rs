@@ -541,6 +541,16 @@ fn cases() -> Vec<Case> {
             file("cube.ply", ply_binary(&cube(10, 1.0))),
             &["voxel size 0.000001 m is too small"],
         ),
+        case(
+            "--voxel-size-m 1e-6 on a 1 m cube of a million points",
+            &["register", "{dir}/cube_1m.ply", "{good}", "--voxel-size-m", "1e-6"],
+            file("cube_1m.ply", ply_binary(&cube(100, 0.01))),
+            &[
+                "cube_1m.ply",
+                "the source cloud: voxel size 0.000001 m is too small for a cloud spanning 0.990 x 0.990 x 0.990 m",
+                "it keeps 1000000 of its 1000000 points",
+            ],
+        ),
         // Models.
         case(
             "--model missing.onnx",

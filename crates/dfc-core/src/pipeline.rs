@@ -214,6 +214,33 @@ pub enum IcpWhen {
     Never,
 }
 
+/// A downsampled cloud may keep at most this many points when it also keeps more than half of
+/// the cloud's points ([`check_downsampled`]).
+pub const MAX_UNREDUCED_POINTS: usize = 500_000;
+
+/// Refuses a voxel so small for the cloud that downsampling would keep more than
+/// [`MAX_UNREDUCED_POINTS`] points and more than half of them: the voxel is then below the
+/// points' spacing, so it merges (almost) nothing, the radii measured in voxels (normals, FPFH,
+/// the inlier threshold) hold no neighbours, and every later stage would run on all the points,
+/// for minutes, to give nothing (`voxel_size_m = 1e-6` on a 1 m cube of a million points). A
+/// voxel that keeps many points but still merges most of them (a large scan downsampled
+/// tenfold) is a big job, not a mistake, and is allowed. The check costs nothing: downsampling
+/// has counted the points already.
+///
+/// # Errors
+/// [`Error::InvalidInput`] naming the voxel, the cloud's extent and both counts.
+fn check_downsampled(cloud: &PointCloud, kept: usize, voxel_size_m: f64) -> Result<()> {
+    let n = cloud.len();
+    if kept <= MAX_UNREDUCED_POINTS || kept * 2 <= n {
+        return Ok(());
+    }
+    let extent = cloud.bounds().map_or([0.0; 3], |(lo, hi)| [0, 1, 2].map(|k| hi[k] - lo[k]));
+    Err(Error::InvalidInput(format!(
+        "voxel size {voxel_size_m} m is too small for a cloud spanning {:.3} x {:.3} x {:.3} m: it keeps {kept} of its {n} points (more than {MAX_UNREDUCED_POINTS} and more than half: the voxel is below the points' spacing, so downsampling merges almost nothing and every later stage would run on all of them); use a larger voxel size, or none to choose one from the data",
+        extent[0], extent[1], extent[2]
+    )))
+}
+
 fn ms(since: Instant) -> f64 {
     since.elapsed().as_secs_f64() * 1e3
 }
@@ -362,7 +389,10 @@ impl Registrar {
         let cfg = &self.config;
         let voxel = voxel_size_m;
         cloud.validate(name)?;
-        let (down, index, mut timings) = self.downsample_with_normals(cloud, voxel)?;
+        let (down, index, mut timings) = self.downsample_with_normals(cloud, voxel).map_err(|e| match e {
+            Error::InvalidInput(m) => Error::InvalidInput(format!("the {name} cloud: {m}")),
+            e => e,
+        })?;
         if down.len() < cfg.preprocess.min_points {
             return Err(Error::InvalidInput(format!(
                 "the {name} cloud has {} points after downsampling with a {voxel} m voxel; at least {} are needed (use a smaller voxel size)",
@@ -393,6 +423,7 @@ impl Registrar {
     ) -> Result<(PointCloud, PointIndex, Timings)> {
         let t = Instant::now();
         let mut down = voxel_down(cloud, voxel_size_m)?;
+        check_downsampled(cloud, down.len(), voxel_size_m)?;
         let mut timings = Timings { downsample_ms: ms(t), ..Timings::default() };
         let t = Instant::now();
         let index = PointIndex::new(&down.points)?;
