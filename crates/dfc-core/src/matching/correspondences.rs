@@ -9,7 +9,46 @@ use rayon::prelude::*;
 use crate::cloud::{Correspondences, Point};
 use crate::error::Result;
 use crate::features::Fpfh;
-use crate::matching::FeatureIndex;
+use crate::matching::{DescriptorBlocks, FeatureIndex};
+
+/// Above this many descriptors to search, the k-d tree answers queries faster than the
+/// brute-force kernel (measured: BENCHMARKS.md, "Descriptor matching").
+pub const BRUTE_FORCE_MAX_DESCRIPTORS: usize = 20_000;
+
+/// Exact nearest neighbours among descriptors: the brute-force kernel for up to
+/// [`BRUTE_FORCE_MAX_DESCRIPTORS`] of them, a k-d tree above.
+enum NearestDescriptors {
+    Brute(DescriptorBlocks),
+    Tree(Box<FeatureIndex>),
+}
+
+impl NearestDescriptors {
+    fn new(features: &[Fpfh]) -> Result<Self> {
+        Ok(if features.len() <= BRUTE_FORCE_MAX_DESCRIPTORS {
+            Self::Brute(DescriptorBlocks::new(features))
+        } else {
+            Self::Tree(Box::new(FeatureIndex::new(features)?))
+        })
+    }
+
+    /// `(index, d1)` of the nearest descriptor of each query, in query order.
+    fn nearest_many(&self, queries: &[Fpfh]) -> Vec<Option<(u32, f32)>> {
+        match self {
+            Self::Brute(b) => {
+                b.nearest_two_many(queries).into_iter().map(|r| r.map(|(i, d, _)| (i, d))).collect()
+            }
+            Self::Tree(t) => queries.par_iter().map(|q| t.nearest(q)).collect(),
+        }
+    }
+
+    /// `(index, d1, d2)`: the nearest and the second squared distance, in query order.
+    fn nearest_two_many(&self, queries: &[Fpfh]) -> Vec<Option<(u32, f32, f32)>> {
+        match self {
+            Self::Brute(b) => b.nearest_two_many(queries),
+            Self::Tree(t) => queries.par_iter().map(|q| t.nearest_two(q)).collect(),
+        }
+    }
+}
 
 /// Which correspondences are kept when there are more than `max_correspondences`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -85,18 +124,16 @@ fn random_pairs(
     target_features: &[Fpfh],
     options: &MatchOptions,
 ) -> Result<Vec<(u32, u32)>> {
-    let target_index = FeatureIndex::new(target_features)?;
+    let target_index = NearestDescriptors::new(target_features)?;
     Ok(if options.mutual {
-        let source_index = FeatureIndex::new(source_features)?;
-        let forward: Vec<u32> =
-            source_features.par_iter().map(|f| target_index.nearest(f).map_or(u32::MAX, |r| r.0)).collect();
-        let backward: Vec<u32> =
-            target_features.par_iter().map(|f| source_index.nearest(f).map_or(u32::MAX, |r| r.0)).collect();
+        let source_index = NearestDescriptors::new(source_features)?;
+        let forward = target_index.nearest_many(source_features);
+        let backward = source_index.nearest_many(target_features);
         let mutual: Vec<(u32, u32)> = forward
             .iter()
             .enumerate()
-            .filter(|&(i, &j)| j != u32::MAX && backward[j as usize] == i as u32)
-            .map(|(i, &j)| (i as u32, j))
+            .filter_map(|(i, r)| r.map(|(j, _)| (i as u32, j)))
+            .filter(|&(i, j)| backward[j as usize].is_some_and(|(b, _)| b == i))
             .collect();
         subsample_indices(mutual.len(), options.max_correspondences, options.seed)
             .into_iter()
@@ -104,9 +141,11 @@ fn random_pairs(
             .collect()
     } else {
         let chosen = subsample_indices(source_features.len(), options.max_correspondences, options.seed);
+        let queries: Vec<Fpfh> = chosen.iter().map(|&i| source_features[i as usize]).collect();
         chosen
-            .par_iter()
-            .filter_map(|&i| target_index.nearest(&source_features[i as usize]).map(|r| (i, r.0)))
+            .iter()
+            .zip(target_index.nearest_many(&queries))
+            .filter_map(|(&i, r)| r.map(|(j, _)| (i, j)))
             .collect()
     })
 }
@@ -120,18 +159,20 @@ fn ranked_pairs(
     options: &MatchOptions,
 ) -> Result<Vec<(u32, u32)>> {
     let ratio = |d1: f32, d2: f32| if d2 > 0.0 { (d1 / d2).sqrt() } else { 1.0 };
-    let target_index = FeatureIndex::new(target_features)?;
-    let forward: Vec<(u32, u32, f32)> = source_features
-        .par_iter()
+    let target_index = NearestDescriptors::new(target_features)?;
+    let forward: Vec<(u32, u32, f32)> = target_index
+        .nearest_two_many(source_features)
+        .into_iter()
         .enumerate()
-        .filter_map(|(i, f)| target_index.nearest_two(f).map(|(j, d1, d2)| (i as u32, j, ratio(d1, d2))))
+        .filter_map(|(i, r)| r.map(|(j, d1, d2)| (i as u32, j, ratio(d1, d2))))
         .collect();
     let mut pairs: Vec<(u32, u32, f32)> = if options.both_directions || options.mutual {
-        let source_index = FeatureIndex::new(source_features)?;
-        let backward: Vec<(u32, u32, f32)> = target_features
-            .par_iter()
+        let source_index = NearestDescriptors::new(source_features)?;
+        let backward: Vec<(u32, u32, f32)> = source_index
+            .nearest_two_many(target_features)
+            .into_iter()
             .enumerate()
-            .filter_map(|(j, f)| source_index.nearest_two(f).map(|(i, d1, d2)| (i, j as u32, ratio(d1, d2))))
+            .filter_map(|(j, r)| r.map(|(i, d1, d2)| (i, j as u32, ratio(d1, d2))))
             .collect();
         let mut all: Vec<(u32, u32, f32)> = forward.into_iter().chain(backward).collect();
         all.sort_by(|a, b| (a.0, a.1).cmp(&(b.0, b.1)).then(a.2.total_cmp(&b.2)));
