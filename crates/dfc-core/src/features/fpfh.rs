@@ -52,8 +52,9 @@ fn pair_features(p1: [f64; 3], n1: [f64; 3], p2: [f64; 3], n2: [f64; 3]) -> Opti
     let angle1 = dot(n1, d) / len;
     let angle2 = dot(n2, d) / len;
     let (a, b, theta);
-    // acos(|angle1|) > acos(|angle2|) <=> |angle1| < |angle2|.
-    if angle1.abs().acos() > angle2.abs().acos() {
+    // Open3D's test is acos(|angle1|) > acos(|angle2|): acos falls strictly on [0, 1], so it is
+    // |angle1| < |angle2| (false, as there, where |angle2| > 1 by rounding makes acos NaN).
+    if angle1.abs() < angle2.abs() && angle2.abs() <= 1.0 {
         a = n2;
         b = n1;
         d = d.map(|x| -x);
@@ -111,11 +112,12 @@ pub fn compute_fpfh(
 ) -> Vec<Fpfh> {
     let n = points.len();
     // Neighbourhoods, kept for the second pass: (index, squared distance).
+    let search = crate::geometry::index::RadiusSearch::new(points, index, radius_m as f32);
     let neighborhoods: Vec<Vec<(u32, f32)>> = points
         .par_iter()
         .map(|p| {
             let mut nb = Vec::new();
-            index.knn_within(p, max_neighbors, radius_m as f32, &mut nb);
+            search.knn_within(p, max_neighbors, &mut nb);
             nb
         })
         .collect();
@@ -161,8 +163,11 @@ pub fn compute_fpfh(
                         continue;
                     }
                     let s = &spfh[j as usize];
+                    // One division per neighbour instead of one per bin (Open3D divides each
+                    // bin: the products differ from its quotients by at most an f64 ulp).
+                    let w = 1.0 / dist2;
                     for k in 0..FPFH_DIM {
-                        let v = s[k] / dist2;
+                        let v = s[k] * w;
                         sum[k / BINS] += v;
                         acc[k] += v;
                     }

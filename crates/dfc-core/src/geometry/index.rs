@@ -78,3 +78,28 @@ impl PointIndex {
         out.extend(res.into_iter().map(|r| (r.item, r.distance)));
     }
 }
+
+/// `k` nearest within `radius_m` of every point of `queries`, through a [`RadiusGrid`] where one
+/// can be built for `points` (the same neighbours, faster), else through `index`: one
+/// searcher for a parallel loop over queries.
+pub(crate) enum RadiusSearch<'a> {
+    Grid(crate::geometry::RadiusGrid),
+    Tree(&'a PointIndex, f32),
+}
+
+impl<'a> RadiusSearch<'a> {
+    pub(crate) fn new(points: &[Point], index: &'a PointIndex, radius_m: f32) -> Self {
+        match crate::geometry::RadiusGrid::new(points, radius_m) {
+            Some(g) => Self::Grid(g),
+            None => Self::Tree(index, radius_m),
+        }
+    }
+
+    /// As [`PointIndex::knn_within`] at the searcher's radius.
+    pub(crate) fn knn_within(&self, q: &Point, k: usize, out: &mut Vec<(u32, f32)>) {
+        match self {
+            Self::Grid(g) => g.knn_within(q, k, out),
+            Self::Tree(index, r) => index.knn_within(q, k, *r, out),
+        }
+    }
+}

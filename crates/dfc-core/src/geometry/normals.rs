@@ -46,10 +46,11 @@ pub fn estimate_normals(
         NormalOrientation::TowardsPoint(p) => Some(p),
         NormalOrientation::None => None,
     };
+    let search = crate::geometry::index::RadiusSearch::new(points, index, radius_m as f32);
     points
         .par_iter()
         .map_init(Vec::new, |nb, p| {
-            index.knn_within(p, max_neighbors, radius_m as f32, nb);
+            search.knn_within(p, max_neighbors, nb);
             if nb.len() < 3 {
                 return [0.0, 0.0, 1.0];
             }
