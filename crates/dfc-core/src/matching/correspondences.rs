@@ -11,9 +11,10 @@ use crate::error::Result;
 use crate::features::Fpfh;
 use crate::matching::{DescriptorBlocks, FeatureIndex};
 
-/// Above this many descriptors to search, the k-d tree answers queries faster than the
-/// brute-force kernel (measured: BENCHMARKS.md, "Descriptor matching").
-pub const BRUTE_FORCE_MAX_DESCRIPTORS: usize = 20_000;
+/// Above this many descriptors to search, the k-d tree is used instead of the brute-force kernel
+/// (which wins by 4-7x at every size measured, up to 16k: BENCHMARKS.md, "Descriptor matching";
+/// the brute force's cost grows linearly, the tree's more slowly, so far above they cross).
+pub const BRUTE_FORCE_MAX_DESCRIPTORS: usize = 40_000;
 
 /// Exact nearest neighbours among descriptors: the brute-force kernel for up to
 /// [`BRUTE_FORCE_MAX_DESCRIPTORS`] of them, a k-d tree above.
