@@ -215,7 +215,7 @@ pub enum IcpWhen {
 }
 
 /// A downsampled cloud may keep at most this many points when it also keeps more than half of
-/// the cloud's points ([`check_downsampled`]).
+/// the cloud's points (checked right after downsampling, before normals).
 pub const MAX_UNREDUCED_POINTS: usize = 500_000;
 
 /// Refuses a voxel so small for the cloud that downsampling would keep more than
