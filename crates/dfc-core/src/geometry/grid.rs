@@ -39,14 +39,7 @@ impl RadiusGrid {
         {
             return None;
         }
-        let mut lo = [f32::INFINITY; 3];
-        let mut hi = [f32::NEG_INFINITY; 3];
-        for p in points {
-            for k in 0..3 {
-                lo[k] = lo[k].min(p[k]);
-                hi[k] = hi[k].max(p[k]);
-            }
-        }
+        let (lo, hi) = crate::geometry::voxel::bounds(points);
         // A little wider than the radius, so that rounding in the cell coordinates never puts a
         // point within the radius two cells away.
         let cell = f64::from(radius_m) * 1.001;

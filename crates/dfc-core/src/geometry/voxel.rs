@@ -41,7 +41,8 @@ fn voxel_keys(points: &[Point], voxel_size_m: f64) -> Result<Vec<(u64, u32)>> {
     Ok(keys)
 }
 
-fn bounds(points: &[Point]) -> (Point, Point) {
+/// The bounding box `(min, max)` of `points` (infinite, inverted, for none).
+pub(crate) fn bounds(points: &[Point]) -> (Point, Point) {
     let mut lo = [f32::INFINITY; 3];
     let mut hi = [f32::NEG_INFINITY; 3];
     for p in points {
