@@ -24,7 +24,7 @@ use crate::solver::consistency;
 use crate::solver::dfm::{self, DfmParams};
 use crate::solver::ransac::{self, RansacParams};
 use crate::solver::sc2;
-use crate::solver::verify::{VerifyPolicy, degeneracy, verify};
+use crate::solver::verify::{VerifyPolicy, degeneracy, refinement_leaves_evidence, verify};
 
 /// Wall time of each stage, milliseconds.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -565,7 +565,17 @@ impl Registrar {
             // (ICP that slides away, on thin structure or far from the origin, loses most of
             // them; a converging one may lose a few at the threshold's edge while getting closer).
             let (f, e) = overlap(&src.points, ti, &r.target_from_source, tau);
-            if f >= ICP_KEEP_FITNESS * fitness {
+            // A verified answer's refinement must keep to the correspondences that verified it;
+            // if it leaves them, the dense clouds disagree with the evidence: the answer is no
+            // longer trusted and the solver's pose (the hypothesis the evidence supports) stays.
+            let left = match (&outcome.result, outcome.verified) {
+                (Some(s), true) => refinement_leaves_evidence(&corr, s, &r.target_from_source, tau),
+                _ => None,
+            };
+            if let Some(why) = left {
+                outcome.verified = false;
+                outcome.reason = Some(why);
+            } else if f >= ICP_KEEP_FITNESS * fitness {
                 (final_t, fitness, rmse_m, icp_iterations) = (r.target_from_source, f, e, r.iterations);
             }
         }

@@ -153,6 +153,39 @@ pub fn verify(
     (true, None)
 }
 
+/// Fewest of the solver's inlier correspondences, as a fraction of them, that a refined pose
+/// must still explain (residual below the threshold) for a verified answer to stay verified.
+pub const REFINED_KEEP_INLIERS: f64 = 0.5;
+
+/// Why the refined pose `refined` does not stand on the evidence that verified `result`, if it
+/// does not: it explains fewer than [`REFINED_KEEP_INLIERS`] of the solver's inlier
+/// correspondences. A right answer's refinement keeps most of them (0.58 at the least on the
+/// visible sets, 0.8 on real pairs); dense ICP that leaves them has found geometry that
+/// disagrees with the correspondences (an alias, or a slide along a partial overlap).
+#[must_use]
+pub fn refinement_leaves_evidence(
+    corr: &Correspondences,
+    result: &SolverResult,
+    refined: &Transform,
+    tau_m: f64,
+) -> Option<String> {
+    let m = refined.to_f32();
+    let tau2 = (tau_m * tau_m) as f32;
+    let kept = corr
+        .source
+        .iter()
+        .zip(&corr.target)
+        .zip(&result.inlier_mask)
+        .filter(|((x, y), inlier)| **inlier && dist2(apply_f32(&m, **x), **y) < tau2)
+        .count();
+    let n = result.num_inliers;
+    (n > 0 && (kept as f64) < REFINED_KEEP_INLIERS * n as f64).then(|| {
+        format!(
+            "refinement left the correspondences: the refined pose explains {kept} of the solver's {n} inliers (fewer than {REFINED_KEEP_INLIERS}); the solver's pose is reported"
+        )
+    })
+}
+
 /// Standard deviations of `points` along their principal axes, ascending, in metres.
 #[must_use]
 pub fn principal_spreads(points: &[Point]) -> [f64; 3] {
@@ -200,6 +233,31 @@ pub fn degeneracy(points: &[Point], tolerance_m: f64) -> Option<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A verified answer whose refinement moves off its inlier correspondences is no longer
+    /// trusted; one that stays on them (or moves within the threshold) is.
+    #[test]
+    fn refinement_that_leaves_the_inliers_is_refused() {
+        let source: Vec<Point> = (0..100)
+            .map(|i| [(i % 10) as f32 * 0.3, (i / 10) as f32 * 0.3, ((i * 7) % 5) as f32 * 0.2])
+            .collect();
+        let corr = Correspondences::from_points(source.clone(), source).unwrap();
+        let mask: Vec<bool> = (0..100).map(|i| i < 60).collect();
+        let result = SolverResult {
+            target_from_source: Transform::IDENTITY,
+            num_inliers: 60,
+            inlier_mask: mask,
+            num_hypotheses: 1,
+            runner_up_inliers: 0,
+        };
+        let tau = 0.1;
+        assert!(refinement_leaves_evidence(&corr, &result, &Transform::IDENTITY, tau).is_none());
+        let nudged = Transform::from_axis_angle([0.0, 0.0, 1.0], 0.0, [0.05, 0.0, 0.0]);
+        assert!(refinement_leaves_evidence(&corr, &result, &nudged, tau).is_none());
+        let slid = Transform::from_axis_angle([0.0, 0.0, 1.0], 0.3, [0.2, 0.0, 0.0]);
+        let why = refinement_leaves_evidence(&corr, &result, &slid, tau).unwrap();
+        assert!(why.contains("of the solver's 60 inliers"), "{why}");
+    }
 
     #[test]
     fn detects_point_line_plane() {
