@@ -101,7 +101,7 @@ pub struct VerifyPolicy {
 
 /// Whether `result` is trusted under `policy`, and if not, why: no result (too few
 /// correspondences), too few inliers, a runner-up nearly as well supported (an ambiguous
-/// scene), or inliers on a line (the rotation about it is free).
+/// scene), or inliers on a line (the rotation about it is free) or on a plane.
 #[must_use]
 pub fn verify(
     result: Option<&SolverResult>,
@@ -150,8 +150,24 @@ pub fn verify(
             )),
         );
     }
+    if spread[0] < PLANAR_INLIERS_TAU * tau_m {
+        return (
+            false,
+            Some(format!(
+                "the inlier correspondences lie on a plane (thickness {:.3} m), where FPFH matches are arbitrary, so the pose within it is not determined",
+                spread[0]
+            )),
+        );
+    }
     (true, None)
 }
+
+/// Thickness (standard deviation across their best-fitting plane) below which the winner's
+/// inliers count as lying on one plane, as a fraction of the inlier threshold. Points of one
+/// plane all have the same FPFH, so their matches are arbitrary and agree on a pose within the
+/// plane only by chance. Right answers on the visible sets have thickness 0.45 tau and more;
+/// the one wrong answer this refuses, 0.06 tau.
+pub const PLANAR_INLIERS_TAU: f64 = 0.25;
 
 /// Fewest of the solver's inlier correspondences, as a fraction of them, that a refined pose
 /// must still explain (residual below the threshold) for a verified answer to stay verified.
@@ -257,6 +273,37 @@ mod tests {
         let slid = Transform::from_axis_angle([0.0, 0.0, 1.0], 0.3, [0.2, 0.0, 0.0]);
         let why = refinement_leaves_evidence(&corr, &result, &slid, tau).unwrap();
         assert!(why.contains("of the solver's 60 inliers"), "{why}");
+    }
+
+    /// Inliers on one plane (2 mm thick at a 10 cm threshold) do not verify; the same number
+    /// spread through a volume do.
+    #[test]
+    fn planar_inliers_are_refused() {
+        let policy = VerifyPolicy { min_inliers: 12, max_runner_up_ratio: 0.65, min_correspondences: 16 };
+        let grid = |thickness: f32| -> Vec<Point> {
+            (0..125)
+                .map(|i| {
+                    let (a, b, c) = ((i % 5) as f32, ((i / 5) % 5) as f32, (i / 25) as f32);
+                    [a * 0.4, b * 0.4, (c - 2.0) * thickness]
+                })
+                .collect()
+        };
+        for (thickness, trusted) in [(0.001f32, false), (0.2, true)] {
+            let points = grid(thickness);
+            let corr = Correspondences::from_points(points.clone(), points).unwrap();
+            let result = SolverResult {
+                target_from_source: Transform::IDENTITY,
+                num_inliers: corr.len(),
+                inlier_mask: vec![true; corr.len()],
+                num_hypotheses: 1,
+                runner_up_inliers: 0,
+            };
+            let (verified, reason) = verify(Some(&result), &corr, 0.1, &policy);
+            assert_eq!(verified, trusted, "{thickness}: {reason:?}");
+            if !trusted {
+                assert!(reason.unwrap().contains("on a plane"));
+            }
+        }
     }
 
     #[test]
