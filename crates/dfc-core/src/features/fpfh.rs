@@ -10,7 +10,13 @@
 //! 3. FPFH = own SPFH + the neighbours' SPFH weighted by 1 / squared distance, each of the three
 //!    11-bin sub-histograms of the weighted sum normalised to sum to 100.
 //!
-//! Everything is computed in f64 and stored as f32; rayon-parallel over points.
+//! Everything is computed in f64 and stored as f32; rayon-parallel over points. The pair features
+//! of a point's neighbours are computed eight at a time, vectorised (AVX2 where the CPU has it),
+//! with the operations of the definition but for `atan2`: alpha's bin comes from a polynomial
+//! arctangent (error below 1.2e-5 rad), and a pair whose approximate alpha lies within 1e-3 bins of
+//! a bin edge, or whose features are undefined, is binned by the definition with `atan2`. Each
+//! SPFH bin counts its pairs and adds the increment that many times, as the definition does. So
+//! the descriptors are the definition's, bit for bit, at every SIMD level.
 
 use rayon::prelude::*;
 
@@ -76,16 +82,237 @@ fn pair_features(p1: [f64; 3], n1: [f64; 3], p2: [f64; 3], n2: [f64; 3]) -> Opti
     Some([alpha, phi, theta])
 }
 
-#[inline]
-fn bin(x: f64) -> usize {
-    let h = x.floor();
-    if h < 0.0 {
-        0
-    } else if h >= BINS as f64 {
-        BINS - 1
-    } else {
-        h as usize
+/// Bin of a value already scaled to bins (`BINS * (x - lo) / (hi - lo)`): its floor, clamped to
+/// `0..BINS`, `NaN` to bin 0 (as `Open3D`'s `floor` and cast). Without `floor`: truncation is the
+/// floor on `[0, BINS)`, and the clamps compare the value itself.
+#[inline(always)]
+fn bin(t: f64) -> usize {
+    if t >= 0.0 { if t >= BINS as f64 { BINS - 1 } else { t as usize } } else { 0 }
+}
+
+/// The scaled bin coordinates of alpha, phi and theta (alpha in `[-pi, pi]`, the others in
+/// `[-1, 1]`), in the operation order of `Open3D`'s `ComputeFPFHFeature`.
+#[inline(always)]
+fn scaled(alpha: f64, phi: f64, theta: f64) -> [f64; 3] {
+    [
+        BINS as f64 * (alpha + std::f64::consts::PI) / (2.0 * std::f64::consts::PI),
+        BINS as f64 * (phi + 1.0) * 0.5,
+        BINS as f64 * (theta + 1.0) * 0.5,
+    ]
+}
+
+/// The three bins of a pair by the definition (`atan2`; undefined features count as zeros).
+#[inline(always)]
+fn pair_bins(p1: [f64; 3], n1: [f64; 3], p2: [f64; 3], n2: [f64; 3]) -> [usize; 3] {
+    let f = pair_features(p1, n1, p2, n2).unwrap_or([0.0; 3]);
+    scaled(f[0], f[1], f[2]).map(bin)
+}
+
+/// Pairs per call of the lane kernel.
+const LANES: usize = 8;
+
+/// An approximate alpha whose scaled value lies within this of an integer (a bin edge) goes to
+/// `atan2`: 1e-3 bins is 5.7e-4 rad, about 50 times [`atan2_approx`]'s error.
+const ALPHA_EDGE_MARGIN: f64 = 1e-3;
+
+/// `atan(r)` on `[0, 1]` (Abramowitz and Stegun 4.4.49: error 1e-5 rad; 1.15e-5 with these
+/// seven-digit coefficients, `atan2_approx_within_its_bound`).
+const ATAN_COEFFS: [f64; 5] = [0.999_866_0, -0.330_299_5, 0.180_141_0, -0.085_133_0, 0.020_835_1];
+
+/// `atan2(y, x)` to 1.2e-5 rad from [`ATAN_COEFFS`] and the octant symmetries; `NaN` where either
+/// is `NaN` or both are zero or infinite. Branch-free, so that it vectorises.
+#[inline(always)]
+fn atan2_approx(y: f64, x: f64) -> f64 {
+    use std::f64::consts::{FRAC_PI_2, PI};
+    let (ax, ay) = (x.abs(), y.abs());
+    // Selects, not `min`/`max`, so that a `NaN` in either reaches the ratio.
+    let (lo, hi) = if ax < ay { (ax, ay) } else { (ay, ax) };
+    let r = lo / hi;
+    let r2 = r * r;
+    let c = ATAN_COEFFS;
+    let mut a = r * (c[0] + r2 * (c[1] + r2 * (c[2] + r2 * (c[3] + r2 * c[4]))));
+    a = if ay > ax { FRAC_PI_2 - a } else { a };
+    a = if x < 0.0 { PI - a } else { a };
+    if y < 0.0 { -a } else { a }
+}
+
+/// The bins of `LANES` pairs `(p, n1)`-`(q[.][l], n2[.][l])` as [`pair_bins`] gives them, and for
+/// each lane whether it must be computed by [`pair_bins`] instead: undefined features, or an
+/// approximate alpha too close to a bin edge. Every other operation is [`pair_features`]'s, in
+/// its order, so phi's and theta's bins are its bins, and alpha's is too away from the edges.
+#[inline(always)]
+fn pair_bins_lanes(
+    p: [f64; 3],
+    n1: [f64; 3],
+    q: &[[f64; LANES]; 3],
+    n2: &[[f64; LANES]; 3],
+) -> ([[u8; 3]; LANES], [bool; LANES]) {
+    let mut bins = [[0u8; 3]; LANES];
+    let mut exact = [false; LANES];
+    for l in 0..LANES {
+        let m = [n2[0][l], n2[1][l], n2[2][l]];
+        let d = [q[0][l] - p[0], q[1][l] - p[1], q[2][l] - p[2]];
+        let len = dot(d, d).sqrt();
+        let angle1 = dot(n1, d) / len;
+        let angle2 = dot(m, d) / len;
+        let swap = angle1.abs() < angle2.abs() && angle2.abs() <= 1.0;
+        let a = if swap { m } else { n1 };
+        let b = if swap { n1 } else { m };
+        let d = if swap { d.map(|x| -x) } else { d };
+        let theta = if swap { -angle2 } else { angle1 };
+        let v = cross(d, a);
+        let vn = dot(v, v).sqrt();
+        let v = v.map(|x| x / vn);
+        let w = cross(a, v);
+        let phi = dot(v, b);
+        let alpha = atan2_approx(dot(w, b), dot(a, b));
+        let t = scaled(alpha, phi, theta);
+        let edge = (t[0] + 0.5) as i32 as f64;
+        // `!(x > margin)`, so that a `NaN` goes to the definition too.
+        exact[l] = len == 0.0 || vn == 0.0 || !((t[0] - edge).abs() > ALPHA_EDGE_MARGIN);
+        bins[l] = t.map(|x| bin(x) as u8);
     }
+    (bins, exact)
+}
+
+/// SPFH of point `i` over `others` (its neighbours, itself excluded).
+#[inline(always)]
+fn spfh_point(points: &[Point], normals: &[Point], i: usize, others: &[(u32, f32)]) -> [f64; FPFH_DIM] {
+    let mut h = [0.0f64; FPFH_DIM];
+    if others.is_empty() {
+        return h;
+    }
+    let (p, n1) = (v3(points[i]), v3(normals[i]));
+    let mut counts = [0u32; FPFH_DIM];
+    for chunk in others.chunks(LANES) {
+        // A short chunk leaves zeros in its last lanes, whose answers are not read.
+        let mut q = [[0.0f64; LANES]; 3];
+        let mut m = [[0.0f64; LANES]; 3];
+        for (l, &(j, _)) in chunk.iter().enumerate() {
+            let (a, b) = (points[j as usize], normals[j as usize]);
+            for c in 0..3 {
+                q[c][l] = f64::from(a[c]);
+                m[c][l] = f64::from(b[c]);
+            }
+        }
+        let (bins, exact) = pair_bins_lanes(p, n1, &q, &m);
+        for (l, &(j, _)) in chunk.iter().enumerate() {
+            let b = if exact[l] {
+                let j = j as usize;
+                pair_bins(p, n1, v3(points[j]), v3(normals[j]))
+            } else {
+                bins[l].map(usize::from)
+            };
+            counts[b[0]] += 1;
+            counts[BINS + b[1]] += 1;
+            counts[2 * BINS + b[2]] += 1;
+        }
+    }
+    // The definition adds the increment once per pair: the same additions, in any order.
+    let incr = 100.0 / others.len() as f64;
+    for (hk, &c) in h.iter_mut().zip(&counts) {
+        for _ in 0..c {
+            *hk += incr;
+        }
+    }
+    h
+}
+
+/// [`spfh_point`] compiled for AVX2 and FMA where `level` and the CPU allow (the same IEEE
+/// operations: the compiler never contracts), else for the baseline.
+fn spfh_at(
+    level: crate::simd::Level,
+    points: &[Point],
+    normals: &[Point],
+    i: usize,
+    others: &[(u32, f32)],
+) -> [f64; FPFH_DIM] {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2,fma")]
+        fn avx2(points: &[Point], normals: &[Point], i: usize, others: &[(u32, f32)]) -> [f64; FPFH_DIM] {
+            spfh_point(points, normals, i, others)
+        }
+        if level >= crate::simd::Level::Avx2 && crate::simd::level() >= crate::simd::Level::Avx2 {
+            // SAFETY: the CPU has AVX2 and FMA: `simd::level()` is at least `Avx2` only when
+            // both were detected.
+            #[allow(unsafe_code)]
+            return unsafe { avx2(points, normals, i, others) };
+        }
+    }
+    spfh_point(points, normals, i, others)
+}
+
+/// FPFH of point `i` from its neighbourhood `nb` (itself first) and every point's SPFH.
+#[inline(always)]
+fn fpfh_point(points: &[Point], spfh: &[[f64; FPFH_DIM]], i: usize, nb: &[(u32, f32)]) -> Fpfh {
+    let mut out = [0.0f32; FPFH_DIM];
+    if nb.len() <= 1 {
+        return out;
+    }
+    let mut acc = [0.0f64; FPFH_DIM];
+    let mut sum = [0.0f64; 3];
+    let a = v3(points[i]);
+    for &(j, d2) in &nb[1..] {
+        if d2 == 0.0 {
+            continue;
+        }
+        // Open3D weights by the squared distance from its kd-tree; recompute it in f64.
+        let b = v3(points[j as usize]);
+        let d = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+        let dist2 = dot(d, d);
+        if dist2 == 0.0 {
+            continue;
+        }
+        let s = &spfh[j as usize];
+        // One division per neighbour instead of one per bin (Open3D divides each bin: the
+        // products differ from its quotients by at most an f64 ulp).
+        let w = 1.0 / dist2;
+        let v: [f64; FPFH_DIM] = std::array::from_fn(|k| s[k] * w);
+        for k in 0..FPFH_DIM {
+            acc[k] += v[k];
+        }
+        // Each block's sum in the order of the bins, three chains side by side.
+        for k in 0..BINS {
+            sum[0] += v[k];
+            sum[1] += v[BINS + k];
+            sum[2] += v[2 * BINS + k];
+        }
+    }
+    for s in &mut sum {
+        if *s != 0.0 {
+            *s = 100.0 / *s;
+        }
+    }
+    let own = &spfh[i];
+    for k in 0..FPFH_DIM {
+        out[k] = (acc[k] * sum[k / BINS] + own[k]) as f32;
+    }
+    out
+}
+
+/// [`fpfh_point`] compiled for AVX2 and FMA where `level` and the CPU allow, else for the
+/// baseline.
+fn fpfh_at(
+    level: crate::simd::Level,
+    points: &[Point],
+    spfh: &[[f64; FPFH_DIM]],
+    i: usize,
+    nb: &[(u32, f32)],
+) -> Fpfh {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2,fma")]
+        fn avx2(points: &[Point], spfh: &[[f64; FPFH_DIM]], i: usize, nb: &[(u32, f32)]) -> Fpfh {
+            fpfh_point(points, spfh, i, nb)
+        }
+        if level >= crate::simd::Level::Avx2 && crate::simd::level() >= crate::simd::Level::Avx2 {
+            // SAFETY: as in `spfh_at`.
+            #[allow(unsafe_code)]
+            return unsafe { avx2(points, spfh, i, nb) };
+        }
+    }
+    fpfh_point(points, spfh, i, nb)
 }
 
 /// Computes FPFH descriptors for every point.
@@ -110,6 +337,18 @@ pub fn compute_fpfh(
     radius_m: f64,
     max_neighbors: usize,
 ) -> Vec<Fpfh> {
+    compute_fpfh_at(crate::simd::level(), points, normals, index, radius_m, max_neighbors)
+}
+
+/// [`compute_fpfh`] with its kernels at `level` (the same descriptors at every level).
+fn compute_fpfh_at(
+    level: crate::simd::Level,
+    points: &[Point],
+    normals: &[Point],
+    index: &PointIndex,
+    radius_m: f64,
+    max_neighbors: usize,
+) -> Vec<Fpfh> {
     let n = points.len();
     // Neighbourhoods, kept for the second pass: (index, squared distance).
     let search = crate::geometry::index::RadiusSearch::new(points, index, radius_m as f32);
@@ -124,66 +363,11 @@ pub fn compute_fpfh(
     let spfh: Vec<[f64; FPFH_DIM]> = (0..n)
         .into_par_iter()
         .map(|i| {
-            let mut h = [0.0f64; FPFH_DIM];
             let nb = &neighborhoods[i];
-            if nb.len() > 1 {
-                let incr = 100.0 / (nb.len() - 1) as f64;
-                let (p, nrm) = (v3(points[i]), v3(normals[i]));
-                for &(j, _) in &nb[1..] {
-                    let j = j as usize;
-                    let f = pair_features(p, nrm, v3(points[j]), v3(normals[j])).unwrap_or([0.0; 3]);
-                    h[bin(BINS as f64 * (f[0] + std::f64::consts::PI) / (2.0 * std::f64::consts::PI))] +=
-                        incr;
-                    h[BINS + bin(BINS as f64 * (f[1] + 1.0) * 0.5)] += incr;
-                    h[2 * BINS + bin(BINS as f64 * (f[2] + 1.0) * 0.5)] += incr;
-                }
-            }
-            h
+            spfh_at(level, points, normals, i, if nb.len() > 1 { &nb[1..] } else { &[] })
         })
         .collect();
-    (0..n)
-        .into_par_iter()
-        .map(|i| {
-            let mut out = [0.0f32; FPFH_DIM];
-            let nb = &neighborhoods[i];
-            if nb.len() > 1 {
-                let mut acc = [0.0f64; FPFH_DIM];
-                let mut sum = [0.0f64; 3];
-                for &(j, d2) in &nb[1..] {
-                    if d2 == 0.0 {
-                        continue;
-                    }
-                    // Open3D weights by the squared distance from its kd-tree; recompute it in f64.
-                    let dist2 = {
-                        let (a, b) = (v3(points[i]), v3(points[j as usize]));
-                        let d = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
-                        dot(d, d)
-                    };
-                    if dist2 == 0.0 {
-                        continue;
-                    }
-                    let s = &spfh[j as usize];
-                    // One division per neighbour instead of one per bin (Open3D divides each
-                    // bin: the products differ from its quotients by at most an f64 ulp).
-                    let w = 1.0 / dist2;
-                    for k in 0..FPFH_DIM {
-                        let v = s[k] * w;
-                        sum[k / BINS] += v;
-                        acc[k] += v;
-                    }
-                }
-                for s in &mut sum {
-                    if *s != 0.0 {
-                        *s = 100.0 / *s;
-                    }
-                }
-                for k in 0..FPFH_DIM {
-                    out[k] = (acc[k] * sum[k / BINS] + spfh[i][k]) as f32;
-                }
-            }
-            out
-        })
-        .collect()
+    (0..n).into_par_iter().map(|i| fpfh_at(level, points, &spfh, i, &neighborhoods[i])).collect()
 }
 
 #[cfg(test)]
@@ -200,6 +384,178 @@ mod tests {
             }
         }
         pts
+    }
+
+    /// The definition as first written (one `atan2` and one increment per pair, `floor` in the
+    /// bins): what [`compute_fpfh`] must reproduce bit for bit.
+    fn reference(
+        points: &[Point],
+        normals: &[Point],
+        index: &PointIndex,
+        radius_m: f64,
+        max_neighbors: usize,
+    ) -> Vec<Fpfh> {
+        use std::f64::consts::PI;
+        let floor_bin = |x: f64| {
+            let h = x.floor();
+            if h < 0.0 {
+                0
+            } else if h >= BINS as f64 {
+                BINS - 1
+            } else {
+                h as usize
+            }
+        };
+        let search = crate::geometry::index::RadiusSearch::new(points, index, radius_m as f32);
+        let neighborhoods: Vec<Vec<(u32, f32)>> = points
+            .iter()
+            .map(|p| {
+                let mut nb = Vec::new();
+                search.knn_within(p, max_neighbors, &mut nb);
+                nb
+            })
+            .collect();
+        let spfh: Vec<[f64; FPFH_DIM]> = (0..points.len())
+            .map(|i| {
+                let mut h = [0.0f64; FPFH_DIM];
+                let nb = &neighborhoods[i];
+                if nb.len() > 1 {
+                    let incr = 100.0 / (nb.len() - 1) as f64;
+                    let (p, nrm) = (v3(points[i]), v3(normals[i]));
+                    for &(j, _) in &nb[1..] {
+                        let j = j as usize;
+                        let f = pair_features(p, nrm, v3(points[j]), v3(normals[j])).unwrap_or([0.0; 3]);
+                        h[floor_bin(BINS as f64 * (f[0] + PI) / (2.0 * PI))] += incr;
+                        h[BINS + floor_bin(BINS as f64 * (f[1] + 1.0) * 0.5)] += incr;
+                        h[2 * BINS + floor_bin(BINS as f64 * (f[2] + 1.0) * 0.5)] += incr;
+                    }
+                }
+                h
+            })
+            .collect();
+        (0..points.len())
+            .map(|i| {
+                let mut out = [0.0f32; FPFH_DIM];
+                let nb = &neighborhoods[i];
+                if nb.len() > 1 {
+                    let mut acc = [0.0f64; FPFH_DIM];
+                    let mut sum = [0.0f64; 3];
+                    for &(j, d2) in &nb[1..] {
+                        if d2 == 0.0 {
+                            continue;
+                        }
+                        let (a, b) = (v3(points[i]), v3(points[j as usize]));
+                        let d = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+                        let dist2 = dot(d, d);
+                        if dist2 == 0.0 {
+                            continue;
+                        }
+                        let s = &spfh[j as usize];
+                        let w = 1.0 / dist2;
+                        for k in 0..FPFH_DIM {
+                            let v = s[k] * w;
+                            sum[k / BINS] += v;
+                            acc[k] += v;
+                        }
+                    }
+                    for s in &mut sum {
+                        if *s != 0.0 {
+                            *s = 100.0 / *s;
+                        }
+                    }
+                    for k in 0..FPFH_DIM {
+                        out[k] = (acc[k] * sum[k / BINS] + spfh[i][k]) as f32;
+                    }
+                }
+                out
+            })
+            .collect()
+    }
+
+    /// [`compute_fpfh`] at every SIMD level equals [`reference`] bit for bit (`NaN`s included).
+    fn assert_reference_bits(points: &[Point], normals: &[Point], radius_m: f64, max_neighbors: usize) {
+        let idx = PointIndex::new(points).unwrap();
+        let want = reference(points, normals, &idx, radius_m, max_neighbors);
+        for level in crate::simd::Level::available() {
+            let got = compute_fpfh_at(level, points, normals, &idx, radius_m, max_neighbors);
+            assert_eq!(got.len(), want.len());
+            for (i, (g, w)) in got.iter().zip(&want).enumerate() {
+                assert_eq!(
+                    g.map(f32::to_bits),
+                    w.map(f32::to_bits),
+                    "point {i} at {level:?}: {g:?} against {w:?}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn same_bits_as_the_definition_on_a_surface() {
+        let pts = wavy_surface();
+        let idx = PointIndex::new(&pts).unwrap();
+        let nrm = estimate_normals(&pts, &idx, 0.1, 30, NormalOrientation::TowardsCentroid);
+        assert_reference_bits(&pts, &nrm, 0.25, 100);
+        assert_reference_bits(&pts, &nrm, 0.12, 7);
+    }
+
+    #[test]
+    fn same_bits_as_the_definition_on_the_demo_pair() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/demo");
+        for name in ["cloud_bin_0.ply", "cloud_bin_1.ply"] {
+            let cloud = crate::io::read_cloud(dir.join(name)).unwrap();
+            let down = crate::geometry::voxel_down(&cloud, 0.05).unwrap();
+            let idx = PointIndex::new(&down.points).unwrap();
+            let nrm = estimate_normals(&down.points, &idx, 0.1, 30, NormalOrientation::TowardsCentroid);
+            assert_reference_bits(&down.points, &nrm, 0.25, 100);
+        }
+    }
+
+    #[test]
+    fn same_bits_as_the_definition_on_awkward_input() {
+        // Duplicated points (a neighbour at distance zero, the point itself not first), points on
+        // a line along their normals (undefined features), normals that are not unit, zero or
+        // NaN, and coordinates far from the origin.
+        let mut pts = wavy_surface();
+        pts.truncate(400);
+        let mut nrm: Vec<Point> = (0..pts.len())
+            .map(|i| {
+                let t = i as f32 * 0.37;
+                [t.sin(), t.cos(), (t * 1.3).sin()]
+            })
+            .collect();
+        for i in 0..40 {
+            pts.push(pts[i * 7]);
+            nrm.push(nrm[i * 3]);
+        }
+        for i in 0..20 {
+            pts.push([0.5, 0.5, 0.3 + i as f32 * 0.01]);
+            nrm.push([0.0, 0.0, if i % 2 == 0 { 1.0 } else { -2.0 }]);
+        }
+        nrm[5] = [0.0; 3];
+        nrm[17] = [f32::NAN, 0.0, 1.0];
+        nrm[23] = [1e-20, 0.0, 0.0];
+        assert_reference_bits(&pts, &nrm, 0.2, 50);
+        let far: Vec<Point> = pts.iter().map(|p| [p[0] + 4.0e3, p[1] - 6.0e3, p[2] + 120.0]).collect();
+        assert_reference_bits(&far, &nrm, 0.2, 50);
+    }
+
+    #[test]
+    fn atan2_approx_within_its_bound() {
+        let mut worst = 0.0f64;
+        let steps = 200_000;
+        for s in 0..=steps {
+            let angle = -std::f64::consts::PI + 2.0 * std::f64::consts::PI * s as f64 / steps as f64;
+            for r in [1e-3, 1.0, 7.5e4] {
+                let (y, x) = (r * angle.sin(), r * angle.cos());
+                worst = worst.max((atan2_approx(y, x) - y.atan2(x)).abs());
+            }
+        }
+        // The edge margin is about 50 times the error.
+        assert!(worst < 1.2e-5, "{worst}");
+        assert!(ALPHA_EDGE_MARGIN * 2.0 * std::f64::consts::PI / BINS as f64 > 40.0 * worst);
+        assert!(atan2_approx(0.0, 0.0).is_nan());
+        assert!(atan2_approx(f64::NAN, 1.0).is_nan());
+        assert!(atan2_approx(1.0, f64::NAN).is_nan());
     }
 
     #[test]

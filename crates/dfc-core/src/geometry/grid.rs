@@ -132,12 +132,14 @@ impl RadiusGrid {
                 }
             }
         }
-        let order = |a: &(u32, f32), b: &(u32, f32)| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0));
+        // Distance, then index, as one integer: the squared distances that pass the radius test
+        // are non-negative (`+0.0` at least), where the bits of an f32 order as its values.
+        let key = |&(id, d2): &(u32, f32)| (u64::from(d2.to_bits()) << 32) | u64::from(id);
         if out.len() > k {
-            out.select_nth_unstable_by(k - 1, order);
+            out.select_nth_unstable_by_key(k - 1, key);
             out.truncate(k);
         }
-        out.sort_unstable_by(order);
+        out.sort_unstable_by_key(key);
     }
 }
 
