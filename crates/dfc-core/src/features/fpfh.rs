@@ -243,76 +243,98 @@ fn spfh_at(
     spfh_point(points, normals, i, others)
 }
 
-/// FPFH of point `i` from its neighbourhood `nb` (itself first) and every point's SPFH.
+/// Points per call of the weighted sum.
+const GROUP: usize = 4;
+
+/// FPFH of points `first..first + out.len()` (at most [`GROUP`]) from their neighbourhoods (each
+/// point itself first) and every point's SPFH, into `out`. Each block's normaliser is a sum of
+/// 11 products per neighbour in a fixed order, one long chain of dependent additions per point:
+/// the points of a group take turns, neighbour by neighbour, so that their chains overlap.
 #[inline(always)]
-fn fpfh_point(points: &[Point], spfh: &[[f64; FPFH_DIM]], i: usize, nb: &[(u32, f32)]) -> Fpfh {
-    let mut out = [0.0f32; FPFH_DIM];
-    if nb.len() <= 1 {
-        return out;
+fn fpfh_group(
+    points: &[Point],
+    spfh: &[[f64; FPFH_DIM]],
+    neighborhoods: &[Vec<(u32, f32)>],
+    first: usize,
+    out: &mut [Fpfh],
+) {
+    let m = out.len();
+    let mut acc = [[0.0f64; FPFH_DIM]; GROUP];
+    let mut sum = [[0.0f64; 3]; GROUP];
+    let nbs: [&[(u32, f32)]; GROUP] =
+        std::array::from_fn(|g| if g < m { &neighborhoods[first + g][..] } else { &[] });
+    let longest = nbs.iter().map(|nb| nb.len()).max().unwrap_or(0);
+    for t in 1..longest {
+        for g in 0..m {
+            let Some(&(j, d2)) = nbs[g].get(t) else { continue };
+            if d2 == 0.0 {
+                continue;
+            }
+            // Open3D weights by the squared distance from its kd-tree; recompute it in f64.
+            let (a, b) = (v3(points[first + g]), v3(points[j as usize]));
+            let d = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+            let dist2 = dot(d, d);
+            if dist2 == 0.0 {
+                continue;
+            }
+            let s = &spfh[j as usize];
+            // One division per neighbour instead of one per bin (Open3D divides each bin: the
+            // products differ from its quotients by at most an f64 ulp).
+            let w = 1.0 / dist2;
+            let v: [f64; FPFH_DIM] = std::array::from_fn(|k| s[k] * w);
+            for k in 0..FPFH_DIM {
+                acc[g][k] += v[k];
+            }
+            // Each block's sum in the order of its bins.
+            for k in 0..BINS {
+                sum[g][0] += v[k];
+                sum[g][1] += v[BINS + k];
+                sum[g][2] += v[2 * BINS + k];
+            }
+        }
     }
-    let mut acc = [0.0f64; FPFH_DIM];
-    let mut sum = [0.0f64; 3];
-    let a = v3(points[i]);
-    for &(j, d2) in &nb[1..] {
-        if d2 == 0.0 {
+    for g in 0..m {
+        out[g] = [0.0; FPFH_DIM];
+        if nbs[g].len() <= 1 {
             continue;
         }
-        // Open3D weights by the squared distance from its kd-tree; recompute it in f64.
-        let b = v3(points[j as usize]);
-        let d = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
-        let dist2 = dot(d, d);
-        if dist2 == 0.0 {
-            continue;
-        }
-        let s = &spfh[j as usize];
-        // One division per neighbour instead of one per bin (Open3D divides each bin: the
-        // products differ from its quotients by at most an f64 ulp).
-        let w = 1.0 / dist2;
-        let v: [f64; FPFH_DIM] = std::array::from_fn(|k| s[k] * w);
+        let norm = sum[g].map(|s| if s != 0.0 { 100.0 / s } else { s });
+        let own = &spfh[first + g];
         for k in 0..FPFH_DIM {
-            acc[k] += v[k];
-        }
-        // Each block's sum in the order of the bins, three chains side by side.
-        for k in 0..BINS {
-            sum[0] += v[k];
-            sum[1] += v[BINS + k];
-            sum[2] += v[2 * BINS + k];
+            out[g][k] = (acc[g][k] * norm[k / BINS] + own[k]) as f32;
         }
     }
-    for s in &mut sum {
-        if *s != 0.0 {
-            *s = 100.0 / *s;
-        }
-    }
-    let own = &spfh[i];
-    for k in 0..FPFH_DIM {
-        out[k] = (acc[k] * sum[k / BINS] + own[k]) as f32;
-    }
-    out
 }
 
-/// [`fpfh_point`] compiled for AVX2 and FMA where `level` and the CPU allow, else for the
+/// [`fpfh_group`] compiled for AVX2 and FMA where `level` and the CPU allow, else for the
 /// baseline.
-fn fpfh_at(
+fn fpfh_group_at(
     level: crate::simd::Level,
     points: &[Point],
     spfh: &[[f64; FPFH_DIM]],
-    i: usize,
-    nb: &[(u32, f32)],
-) -> Fpfh {
+    neighborhoods: &[Vec<(u32, f32)>],
+    first: usize,
+    out: &mut [Fpfh],
+) {
     #[cfg(target_arch = "x86_64")]
     {
         #[target_feature(enable = "avx2,fma")]
-        fn avx2(points: &[Point], spfh: &[[f64; FPFH_DIM]], i: usize, nb: &[(u32, f32)]) -> Fpfh {
-            fpfh_point(points, spfh, i, nb)
+        fn avx2(
+            points: &[Point],
+            spfh: &[[f64; FPFH_DIM]],
+            neighborhoods: &[Vec<(u32, f32)>],
+            first: usize,
+            out: &mut [Fpfh],
+        ) {
+            fpfh_group(points, spfh, neighborhoods, first, out);
         }
         if level >= crate::simd::Level::Avx2 && crate::simd::level() >= crate::simd::Level::Avx2 {
             // SAFETY: as in `spfh_at`.
             #[allow(unsafe_code)]
-            return unsafe { avx2(points, spfh, i, nb) };
+            return unsafe { avx2(points, spfh, neighborhoods, first, out) };
         }
     }
-    fpfh_point(points, spfh, i, nb)
+    fpfh_group(points, spfh, neighborhoods, first, out);
 }
 
 /// Computes FPFH descriptors for every point.
@@ -354,10 +376,11 @@ fn compute_fpfh_at(
     let search = crate::geometry::index::RadiusSearch::new(points, index, radius_m as f32);
     let neighborhoods: Vec<Vec<(u32, f32)>> = points
         .par_iter()
-        .map(|p| {
-            let mut nb = Vec::new();
-            search.knn_within(p, max_neighbors, &mut nb);
-            nb
+        .map_init(Vec::new, |scratch, p| {
+            // The search writes every candidate of the 27 cells: a scratch buffer per thread,
+            // and one allocation of the neighbourhood's size per point.
+            search.knn_within(p, max_neighbors, scratch);
+            scratch.clone()
         })
         .collect();
     let spfh: Vec<[f64; FPFH_DIM]> = (0..n)
@@ -367,7 +390,11 @@ fn compute_fpfh_at(
             spfh_at(level, points, normals, i, if nb.len() > 1 { &nb[1..] } else { &[] })
         })
         .collect();
-    (0..n).into_par_iter().map(|i| fpfh_at(level, points, &spfh, i, &neighborhoods[i])).collect()
+    let mut out = vec![[0.0f32; FPFH_DIM]; n];
+    out.par_chunks_mut(GROUP).enumerate().for_each(|(c, group)| {
+        fpfh_group_at(level, points, &spfh, &neighborhoods, c * GROUP, group);
+    });
+    out
 }
 
 #[cfg(test)]

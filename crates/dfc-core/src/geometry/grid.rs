@@ -123,13 +123,19 @@ impl RadiusGrid {
                 // Cells x0..=x1 of one row are contiguous in the sorted points.
                 let from = self.starts[row + x0] as usize;
                 let to = self.starts[row + x1 + 1] as usize;
+                // Every candidate is written, and kept by advancing past it: no branch to
+                // mispredict on the radius test.
+                let kept = out.len();
+                out.resize(kept + (to - from), (0, 0.0));
+                let slots = &mut out[kept..];
+                let mut m = 0;
                 for (p, &id) in self.xyz[from..to].iter().zip(&self.ids[from..to]) {
                     let (dx, dy, dz) = (q[0] - p[0], q[1] - p[1], q[2] - p[2]);
                     let d2 = (dx * dx + dy * dy) + dz * dz;
-                    if d2 <= r2 {
-                        out.push((id, d2));
-                    }
+                    slots[m] = (id, d2);
+                    m += usize::from(d2 <= r2);
                 }
+                out.truncate(kept + m);
             }
         }
         // Distance, then index, as one integer: the squared distances that pass the radius test
