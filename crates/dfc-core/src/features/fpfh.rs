@@ -564,6 +564,14 @@ mod tests {
         assert_reference_bits(&pts, &nrm, 0.2, 50);
         let far: Vec<Point> = pts.iter().map(|p| [p[0] + 4.0e3, p[1] - 6.0e3, p[2] + 120.0]).collect();
         assert_reference_bits(&far, &nrm, 0.2, 50);
+        // Two clusters 10 km apart: no grid, the k-d tree's neighbourhoods.
+        let split: Vec<Point> = pts
+            .iter()
+            .enumerate()
+            .map(|(i, p)| if i % 2 == 0 { *p } else { [p[0] + 1.0e4, p[1], p[2]] })
+            .collect();
+        assert!(crate::geometry::RadiusGrid::new(&split, 0.2).is_none());
+        assert_reference_bits(&split, &nrm, 0.2, 50);
     }
 
     #[test]
