@@ -24,7 +24,7 @@ use crate::solver::consistency;
 use crate::solver::dfm::{self, DfmParams};
 use crate::solver::ransac::{self, RansacParams};
 use crate::solver::sc2;
-use crate::solver::verify::{VerifyPolicy, degeneracy, verify};
+use crate::solver::verify::{VerifyPolicy, degeneracy, flat_at_threshold, mirror_check, verify};
 
 /// Wall time of each stage, milliseconds.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -536,7 +536,9 @@ impl Registrar {
         timings.solver_ms = ms(t) - outcome.network_ms - outcome.model_load_ms;
         // Geometry that cannot determine a pose makes any answer unreliable.
         for (name, c) in [("source", &src), ("target", &tgt)] {
-            if let Some(why) = degeneracy(&c.points, 0.5 * voxel) {
+            if let Some(why) =
+                degeneracy(&c.points, 0.5 * voxel).or_else(|| flat_at_threshold(&c.points, tau))
+            {
                 outcome.verified = false;
                 outcome.reason = Some(format!("degenerate {name} geometry: {why}"));
             }
@@ -769,15 +771,24 @@ impl Registrar {
             && matches!(s.method, Method::Dfc | Method::Ransac)
             && let Some(r) = result.as_mut()
         {
-            let second = sc2::runner_up_outside(corr, &r.inlier_mask, &s.sc2_params(tau_m));
+            let (second, mirror) = sc2::runner_up_outside(corr, &r.inlier_mask, &s.sc2_params(tau_m));
             r.runner_up_inliers = r.runner_up_inliers.max(second);
+            r.mirror_inliers = r.mirror_inliers.max(mirror);
         }
         let policy = VerifyPolicy {
             min_inliers: self.config.verify.min_inliers,
             max_runner_up_ratio: self.config.verify.max_runner_up_ratio,
             min_correspondences: if s.method == Method::Dfc { MIN_CORRESPONDENCES } else { 3 },
         };
-        let (mut verified, mut reason) = verify(result.as_ref(), corr, tau_m, &policy);
+        // The verification rule, then whether a reflection explains the correspondences better.
+        let check = |result: Option<&SolverResult>| {
+            let (verified, reason) = verify(result, corr, tau_m, &policy);
+            match result.filter(|_| verified).and_then(mirror_check) {
+                Some(why) => (false, Some(why)),
+                None => (verified, reason),
+            }
+        };
+        let (mut verified, mut reason) = check(result.as_ref());
         let mut wide_search = false;
         if s.method == Method::Sc2 && s.sc2.wide_search && search == Search::Configured {
             let clear = result.as_ref().is_some_and(|r| {
@@ -785,7 +796,7 @@ impl Registrar {
             });
             if !clear && corr.len() >= 3 {
                 result = sc2::solve(corr, &s.sc2_wide_params(tau_m));
-                (verified, reason) = verify(result.as_ref(), corr, tau_m, &policy);
+                (verified, reason) = check(result.as_ref());
                 wide_search = true;
             }
         }

@@ -17,8 +17,8 @@ use rayon::prelude::*;
 
 use super::SolverResult;
 use super::compatibility::SoaCorrespondences;
-use super::svd::weighted_procrustes;
-use super::verify::{Hypothesis, inlier_mask, runner_up_inliers};
+use super::svd::{weighted_procrustes, weighted_reflection};
+use super::verify::{Hypothesis, inlier_mask, mirror_runner_up, runner_up_inliers};
 use crate::cloud::Correspondences;
 use crate::geometry::Transform;
 use crate::simd::{self, Level, dot_lanes};
@@ -111,8 +111,8 @@ pub fn solve_with_scores(
     let k = p.k.min(n - 1).max(2);
     let tau2 = (p.inlier_threshold_m * p.inlier_threshold_m) as f32;
 
-    // One hypothesis per seed, in seed order.
-    let hypotheses: Vec<Hypothesis> = seeds
+    // One hypothesis per seed, in seed order, and the reflection fitted to the same local set.
+    let both: Vec<(Hypothesis, Option<[[f32; 4]; 3]>)> = seeds
         .par_iter()
         .map_init(
             || (vec![0.0f32; n], Vec::<(f32, u32)>::with_capacity(k + 1)),
@@ -129,22 +129,27 @@ pub fn solve_with_scores(
                 let w = principal_vector(&mat, m, p.power_iterations);
                 let t = weighted_procrustes(&c.source, &c.target, &local, &w)?;
                 let (count, score) = soa.count_inliers(&t.to_f32(), tau2);
-                Some(Hypothesis { target_from_source: t, num_inliers: count, score })
+                let mirror = weighted_reflection(&c.source, &c.target, &local, &w);
+                Some((Hypothesis { target_from_source: t, num_inliers: count, score }, mirror))
             },
         )
         .flatten()
         .collect();
+    let mirrors: Vec<[[f32; 4]; 3]> = both.iter().filter_map(|b| b.1).collect();
+    let hypotheses: Vec<Hypothesis> = both.into_iter().map(|b| b.0).collect();
 
     let best = Hypothesis::best(&hypotheses)?;
     let (t, count, _) = refine(c, soa, best.target_from_source, best.num_inliers, best.score, p);
     let mask = inlier_mask(c, &t, p.inlier_threshold_m);
     let runner_up = runner_up_inliers(c, &mask, &hypotheses, p.inlier_threshold_m);
+    let mirror = mirror_runner_up(c, &mask, &mirrors, p.inlier_threshold_m);
     Some(SolverResult {
         target_from_source: t,
         num_inliers: count,
         inlier_mask: mask,
         num_hypotheses: hypotheses.len(),
         runner_up_inliers: runner_up,
+        mirror_inliers: mirror,
     })
 }
 

@@ -184,6 +184,7 @@ pub fn solve_traced(
         target_from_source: t,
         num_inliers: count,
         runner_up_inliers: runner_up_inliers(c, &mask, &scored, p.inlier_threshold_m),
+        mirror_inliers: 0,
         inlier_mask: mask,
         num_hypotheses: scored.len(),
     };

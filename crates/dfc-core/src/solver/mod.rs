@@ -34,4 +34,9 @@ pub struct SolverResult {
     /// (see `solver::verify::runner_up_inliers`; 0 from RANSAC, which keeps no hypotheses, until
     /// the pipeline's second opinion, `verify.second_opinion`, adds sc2's).
     pub runner_up_inliers: usize,
+    /// The most correspondences a reflection (an improper isometry fitted to one of the solver's
+    /// local sets, see `solver::svd::weighted_reflection`) explains among those the winner does
+    /// not: large when the source is a mirror image of the target (`solver::verify::mirror_check`);
+    /// 0 from solvers that keep no local sets (RANSAC) until the pipeline's second opinion.
+    pub mirror_inliers: usize,
 }

@@ -126,6 +126,7 @@ pub fn solve(c: &Correspondences, p: &RansacParams) -> Option<SolverResult> {
         inlier_mask: inlier_mask(c, &t, p.inlier_threshold_m),
         num_hypotheses: scored,
         runner_up_inliers: 0,
+        mirror_inliers: 0,
     })
 }
 

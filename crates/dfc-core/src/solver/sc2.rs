@@ -18,15 +18,16 @@
 //!    smaller truncated residual sum; then reweighted refinement as in [`super::consistency`].
 //!
 //! The bit matrix takes `N * N / 8` bytes (3 MB at the default 5000 correspondences); above
-//! [`MAX_CORRESPONDENCES`] the solver refuses (returns `None`).
+//! [`MAX_CORRESPONDENCES`] the solver refuses (returns `None`; the pipeline then fails with a
+//! message naming the limit).
 
 use rayon::prelude::*;
 
 use super::SolverResult;
 use super::compatibility::SoaCorrespondences;
 use super::consistency::{principal_vector, refine_hypothesis, select_seeds};
-use super::svd::weighted_procrustes;
-use super::verify::{Hypothesis, inlier_mask, runner_up_inliers};
+use super::svd::{weighted_procrustes, weighted_reflection};
+use super::verify::{Hypothesis, inlier_mask, mirror_runner_up, runner_up_inliers};
 use crate::cloud::Correspondences;
 use crate::simd::{self, Level};
 
@@ -302,7 +303,7 @@ pub fn solve(c: &Correspondences, p: &Sc2Params) -> Option<SolverResult> {
         return None;
     }
     let soa = SoaCorrespondences::new(c);
-    let hypotheses = scored_hypotheses(c, &soa, p);
+    let (hypotheses, mirrors) = scored_hypotheses(c, &soa, p);
     let best = Hypothesis::best(&hypotheses)?;
     let (t, count, _) = refine_hypothesis(
         c,
@@ -315,36 +316,49 @@ pub fn solve(c: &Correspondences, p: &Sc2Params) -> Option<SolverResult> {
     );
     let mask = inlier_mask(c, &t, p.inlier_threshold_m);
     let runner_up = runner_up_inliers(c, &mask, &hypotheses, p.inlier_threshold_m);
+    let mirror = mirror_runner_up(c, &mask, &mirrors, p.inlier_threshold_m);
     Some(SolverResult {
         target_from_source: t,
         num_inliers: count,
         inlier_mask: mask,
         num_hypotheses: hypotheses.len(),
         runner_up_inliers: runner_up,
+        mirror_inliers: mirror,
     })
 }
 
 /// The solver's hypotheses as a second opinion on another solver's answer: the most
-/// correspondences any of them explains outside `winner_mask` (see [`runner_up_inliers`]); 0 when
+/// correspondences any of them explains outside `winner_mask` (see [`runner_up_inliers`]), and
+/// the same for the reflections fitted to its local sets (see [`mirror_runner_up`]); zeros when
 /// the solver cannot run (fewer than three or more than [`MAX_CORRESPONDENCES`] correspondences).
 #[must_use]
-pub fn runner_up_outside(c: &Correspondences, winner_mask: &[bool], p: &Sc2Params) -> usize {
+pub fn runner_up_outside(c: &Correspondences, winner_mask: &[bool], p: &Sc2Params) -> (usize, usize) {
     if !(3..=MAX_CORRESPONDENCES).contains(&c.len()) {
-        return 0;
+        return (0, 0);
     }
     let soa = SoaCorrespondences::new(c);
-    runner_up_inliers(c, winner_mask, &scored_hypotheses(c, &soa, p), p.inlier_threshold_m)
+    let (hypotheses, mirrors) = scored_hypotheses(c, &soa, p);
+    (
+        runner_up_inliers(c, winner_mask, &hypotheses, p.inlier_threshold_m),
+        mirror_runner_up(c, winner_mask, &mirrors, p.inlier_threshold_m),
+    )
 }
 
-/// One hypothesis per seed (step 4 of the module docs), each with its inlier count.
-fn scored_hypotheses(c: &Correspondences, soa: &SoaCorrespondences, p: &Sc2Params) -> Vec<Hypothesis> {
+/// One hypothesis per seed (step 4 of the module docs), each with its inlier count, and the
+/// reflection fitted to the same weighted local set (compatibility is pairwise distances, which
+/// a reflection keeps, so a mirrored pair's consistent sets are found as a rigid pair's are).
+fn scored_hypotheses(
+    c: &Correspondences,
+    soa: &SoaCorrespondences,
+    p: &Sc2Params,
+) -> (Vec<Hypothesis>, Vec<[[f32; 4]; 3]>) {
     let n = c.len();
     let bits = BitMatrix::new(soa, p.sigma_m);
     let scores = seed_scores(&bits, p.candidates.max(p.num_seeds));
     let seeds = select_seeds(c, &scores, p.num_seeds, p.nms_radius_m);
     let k = p.k.clamp(2, 63).min(n - 1);
     let tau2 = (p.inlier_threshold_m * p.inlier_threshold_m) as f32;
-    seeds
+    let both: Vec<(Hypothesis, Option<[[f32; 4]; 3]>)> = seeds
         .par_iter()
         .filter_map(|&s| {
             let local = local_set(&bits, s as usize, k);
@@ -355,9 +369,12 @@ fn scored_hypotheses(c: &Correspondences, soa: &SoaCorrespondences, p: &Sc2Param
             let w = principal_vector(&mat, local.len(), p.power_iterations);
             let t = weighted_procrustes(&c.source, &c.target, &local, &w)?;
             let (count, score) = soa.count_inliers(&t.to_f32(), tau2);
-            Some(Hypothesis { target_from_source: t, num_inliers: count, score })
+            let mirror = weighted_reflection(&c.source, &c.target, &local, &w);
+            Some((Hypothesis { target_from_source: t, num_inliers: count, score }, mirror))
         })
-        .collect()
+        .collect();
+    let mirrors = both.iter().filter_map(|b| b.1).collect();
+    (both.into_iter().map(|b| b.0).collect(), mirrors)
 }
 
 #[cfg(test)]

@@ -16,6 +16,50 @@ pub fn weighted_procrustes(
     idx: &[u32],
     weights: &[f64],
 ) -> Option<Transform> {
+    let (rotation, translation) = weighted_orthogonal(source, target, idx, weights, Handedness::Proper)?;
+    Some(Transform { rotation, translation })
+}
+
+/// The weighted least-squares *improper* isometry (an orthogonal matrix of determinant -1, a
+/// reflection combined with a rotation, and a translation) taking `source[idx[k]]` onto
+/// `target[idx[k]]`, as a 3 x 4 matrix `[Q | t]` for counting inliers. No rigid motion maps a
+/// cloud onto its mirror image; this does, so it measures how well a reflection explains a set
+/// of correspondences (`solver::verify::mirror_check`). `None` as [`weighted_procrustes`].
+#[must_use]
+pub fn weighted_reflection(
+    source: &[Point],
+    target: &[Point],
+    idx: &[u32],
+    weights: &[f64],
+) -> Option<[[f32; 4]; 3]> {
+    let (q, t) = weighted_orthogonal(source, target, idx, weights, Handedness::Improper)?;
+    let mut m = [[0.0f32; 4]; 3];
+    for r in 0..3 {
+        for c in 0..3 {
+            m[r][c] = q[r][c] as f32;
+        }
+        m[r][3] = t[r] as f32;
+    }
+    Some(m)
+}
+
+/// The sign of the determinant of the orthogonal part.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Handedness {
+    /// A rotation (determinant +1).
+    Proper,
+    /// A rotation combined with a reflection (determinant -1).
+    Improper,
+}
+
+/// The weighted least-squares orthogonal matrix of the given handedness and the translation.
+fn weighted_orthogonal(
+    source: &[Point],
+    target: &[Point],
+    idx: &[u32],
+    weights: &[f64],
+    handedness: Handedness,
+) -> Option<([[f64; 3]; 3], [f64; 3])> {
     let mut wsum = 0.0;
     let mut cx = [0.0f64; 3];
     let mut cy = [0.0f64; 3];
@@ -43,13 +87,15 @@ pub fn weighted_procrustes(
             }
         }
     }
-    let rotation = rotation_from_covariance(&h)?;
-    let rcx = Transform { rotation, translation: [0.0; 3] }.apply_f64(cx);
-    Some(Transform { rotation, translation: [cy[0] - rcx[0], cy[1] - rcx[1], cy[2] - rcx[2]] })
+    let q = orthogonal_from_covariance(&h, handedness)?;
+    let qcx: [f64; 3] = std::array::from_fn(|r| (0..3).map(|c| q[r][c] * cx[c]).sum());
+    Some((q, [cy[0] - qcx[0], cy[1] - qcx[1], cy[2] - qcx[2]]))
 }
 
-/// `R = V diag(1, 1, det(V U^T)) U^T` for `H = U S V^T`: the rotation maximising `tr(R H)`.
-fn rotation_from_covariance(h: &[[f64; 3]; 3]) -> Option<[[f64; 3]; 3]> {
+/// `Q = V diag(1, 1, d) U^T` for `H = U S V^T`, with `d = det(V U^T)` for a rotation and
+/// `d = -det(V U^T)` for an improper one: the orthogonal matrix of that handedness maximising
+/// `tr(Q H)`.
+fn orthogonal_from_covariance(h: &[[f64; 3]; 3], handedness: Handedness) -> Option<[[f64; 3]; 3]> {
     if !h.iter().flatten().all(|x| x.is_finite()) {
         return None;
     }
@@ -67,6 +113,7 @@ fn rotation_from_covariance(h: &[[f64; 3]; 3]) -> Option<[[f64; 3]; 3]> {
         - vut[0][1] * (vut[1][0] * vut[2][2] - vut[1][2] * vut[2][0])
         + vut[0][2] * (vut[1][0] * vut[2][1] - vut[1][1] * vut[2][0]);
     let d = if det < 0.0 { -1.0 } else { 1.0 };
+    let d = if handedness == Handedness::Proper { d } else { -d };
     let mut r = [[0.0f64; 3]; 3];
     for i in 0..3 {
         for j in 0..3 {
@@ -80,6 +127,35 @@ fn rotation_from_covariance(h: &[[f64; 3]; 3]) -> Option<[[f64; 3]; 3]> {
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    #[test]
+    fn weighted_reflection_recovers_a_mirror_image_and_procrustes_cannot() {
+        let truth = Transform::from_axis_angle([0.3, -1.0, 0.5], 0.7, [0.4, -0.2, 1.5]);
+        let src: Vec<Point> = (0..40)
+            .map(|i| {
+                let f = i as f32;
+                [(f * 0.37).sin() * 2.0, (f * 0.71).cos() * 1.5, (f * 0.13).sin() + 0.01 * f]
+            })
+            .collect();
+        // Target: the source mirrored in x, then moved rigidly.
+        let tgt: Vec<Point> = src.iter().map(|p| truth.apply([-p[0], p[1], p[2]])).collect();
+        let idx: Vec<u32> = (0..src.len() as u32).collect();
+        let w = vec![1.0; src.len()];
+        let m = weighted_reflection(&src, &tgt, &idx, &w).unwrap();
+        let det = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
+        assert!((det + 1.0).abs() < 1e-4, "det {det}");
+        let rigid = weighted_procrustes(&src, &tgt, &idx, &w).unwrap();
+        let (mut worst_mirror, mut worst_rigid) = (0.0f32, 0.0f32);
+        for (p, q) in src.iter().zip(&tgt) {
+            let a = crate::geometry::transform::apply_f32(&m, *p);
+            worst_mirror = worst_mirror.max(crate::geometry::transform::dist2(a, *q).sqrt());
+            worst_rigid = worst_rigid.max(crate::geometry::transform::dist2(rigid.apply(*p), *q).sqrt());
+        }
+        assert!(worst_mirror < 1e-4, "{worst_mirror}");
+        assert!(worst_rigid > 0.5, "{worst_rigid}");
+    }
 
     proptest! {
         #[test]

@@ -86,6 +86,89 @@ pub fn runner_up_inliers(c: &Correspondences, mask: &[bool], hypotheses: &[Hypot
         .unwrap_or(0)
 }
 
+/// [`runner_up_inliers`] for reflections: the most correspondences that any of the improper
+/// isometries `mirrors` (3 x 4 matrices from `solver::svd::weighted_reflection`) explains among
+/// those outside `mask`; 0 if none.
+#[must_use]
+pub fn mirror_runner_up(c: &Correspondences, mask: &[bool], mirrors: &[[[f32; 4]; 3]], tau_m: f64) -> usize {
+    use rayon::prelude::*;
+    let tau2 = (tau_m * tau_m) as f32;
+    mirrors
+        .par_iter()
+        .map(|m| {
+            c.source
+                .iter()
+                .zip(&c.target)
+                .zip(mask)
+                .filter(|((x, y), inlier)| !**inlier && dist2(apply_f32(m, **x), **y) < tau2)
+                .count()
+        })
+        .max()
+        .unwrap_or(0)
+}
+
+/// Whether a reflection explains the correspondences better than the rigid answer: the source is
+/// then a mirror image of the target (a flipped axis in a file, a mirrored scan), which no rigid
+/// motion matches, and the rigid winner only aligns the parts that happen to be symmetric (floors
+/// and walls). `Some(reason)` when the reflection's support outside the winner's inliers,
+/// [`SolverResult::mirror_inliers`], is larger than the winner's own: the reflection is then the
+/// better explanation of the correspondences. Geometric descriptors (FPFH) are blind to
+/// handedness, so a mirrored pair gets as many right-looking correspondences as a real one.
+/// Not the runner-up ratio of [`verify`]: mirror-symmetric objects (the bunny, left against
+/// right) give right answers a reflection that explains up to 0.86 of the winner's count.
+#[must_use]
+pub fn mirror_check(r: &SolverResult) -> Option<String> {
+    (r.mirror_inliers > r.num_inliers).then(|| {
+        format!(
+            "mirror image: a reflection explains {} other correspondences, more than the best rigid pose's {}; no rigid motion maps a cloud onto its mirror image",
+            r.mirror_inliers, r.num_inliers
+        )
+    })
+}
+
+/// Fewest of a cloud's points within the inlier threshold of one plane for [`flat_at_threshold`].
+pub const FLAT_FRACTION: f64 = 0.95;
+
+/// Why a cloud is a plane at the resolution of the inlier threshold, if it is: at least
+/// [`FLAT_FRACTION`] of `points` within `tau_m` of their least-squares plane. Any pose that lays
+/// one such cloud on the other's plane keeps every correspondence within `tau_m` across it, so
+/// only the descriptors could fix the rotation about the normal and the translation along the
+/// plane, and geometric descriptors of a plane are its noise: the best of many such poses
+/// collects a chance count of inliers that no other check can tell from a right answer (a flat
+/// floor with 4 cm noise: 25-32 of 5000, runner-up ratio 0.53). [`degeneracy`] catches planes
+/// thinner than half a voxel; this one noisy planes.
+#[must_use]
+pub fn flat_at_threshold(points: &[Point], tau_m: f64) -> Option<String> {
+    if points.len() < 3 {
+        return None;
+    }
+    let c = centroid(points);
+    let mut cov = [[0.0f64; 3]; 3];
+    for p in points {
+        let d = [f64::from(p[0]) - c[0], f64::from(p[1]) - c[1], f64::from(p[2]) - c[2]];
+        for r in 0..3 {
+            for k in r..3 {
+                cov[r][k] += d[r] * d[k];
+            }
+        }
+    }
+    let normal = sym_eigen3(&cov).vectors[0];
+    let near = points
+        .iter()
+        .filter(|p| {
+            let d: f64 = (0..3).map(|k| (f64::from(p[k]) - c[k]) * normal[k]).sum();
+            d.abs() < tau_m
+        })
+        .count();
+    let fraction = near as f64 / points.len() as f64;
+    (fraction >= FLAT_FRACTION).then(|| {
+        format!(
+            "{:.0} % of the points lie within the inlier threshold ({tau_m:.3} m) of one plane, so rotations about its normal and translations along it are not determined",
+            100.0 * fraction
+        )
+    })
+}
+
 /// When a solver's answer is trusted (`verified`): the policy, in one place.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct VerifyPolicy {
@@ -214,5 +297,63 @@ mod tests {
             .map(|i| [(i % 10) as f32 * 0.1, ((i / 10) % 10) as f32 * 0.1, (i / 100) as f32 * 0.1])
             .collect();
         assert!(degeneracy(&cube, 0.01).is_none());
+    }
+
+    /// A 4 x 4 m floor with a height of `noise_m` times a deterministic value in [-1, 1].
+    fn floor(noise_m: f32) -> Vec<Point> {
+        (0..6400)
+            .map(|i| {
+                let wobble = ((i * 7919 % 1000) as f32 / 500.0) - 1.0;
+                [(i % 80) as f32 * 0.05, (i / 80) as f32 * 0.05, noise_m * wobble]
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_noisy_floor_is_flat_at_the_threshold_and_a_box_is_not() {
+        // Half a voxel (degeneracy's tolerance at tau = 0.1 m) misses it; the threshold does not.
+        let noisy = floor(0.06);
+        assert!(degeneracy(&noisy, 0.025).is_none());
+        assert!(flat_at_threshold(&noisy, 0.1).unwrap().contains("within the inlier threshold (0.100 m)"));
+        // Thicker than the threshold: not flat.
+        assert!(flat_at_threshold(&floor(0.3), 0.1).is_none());
+        // A floor with a wall: 20 % of the points 1-2 m off the floor's plane.
+        let mut room = floor(0.06);
+        room.extend((0..1600).map(|i| [(i % 80) as f32 * 0.05, 0.0, 1.0 + (i / 80) as f32 * 0.05]));
+        assert!(flat_at_threshold(&room, 0.1).is_none());
+        assert!(flat_at_threshold(&[[0.0; 3]; 2], 0.1).is_none());
+    }
+
+    fn result(num_inliers: usize, mirror_inliers: usize) -> SolverResult {
+        SolverResult {
+            target_from_source: Transform::IDENTITY,
+            num_inliers,
+            inlier_mask: Vec::new(),
+            num_hypotheses: 1,
+            runner_up_inliers: 0,
+            mirror_inliers,
+        }
+    }
+
+    #[test]
+    fn mirror_check_refuses_a_better_supported_reflection_only() {
+        assert!(mirror_check(&result(700, 1900)).unwrap().starts_with("mirror image"));
+        assert!(mirror_check(&result(100, 101)).is_some());
+        assert!(mirror_check(&result(175, 150)).is_none());
+        assert!(mirror_check(&result(100, 100)).is_none());
+        assert!(mirror_check(&result(0, 0)).is_none());
+    }
+
+    #[test]
+    fn mirror_runner_up_counts_outside_the_mask_only() {
+        // Correspondences: y = mirror(x); the first half marked as the winner's.
+        let src: Vec<Point> = (0..10).map(|i| [i as f32, (i * i) as f32 * 0.1, 1.0]).collect();
+        let tgt: Vec<Point> = src.iter().map(|p| [-p[0], p[1], p[2]]).collect();
+        let c = Correspondences::from_points(src, tgt).unwrap();
+        let mask: Vec<bool> = (0..10).map(|i| i < 5).collect();
+        let flip = [[-1.0f32, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]];
+        let identity = Transform::IDENTITY.to_f32();
+        assert_eq!(mirror_runner_up(&c, &mask, &[identity, flip], 0.01), 5);
+        assert_eq!(mirror_runner_up(&c, &mask, &[], 0.01), 0);
     }
 }
