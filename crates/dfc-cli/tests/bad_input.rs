@@ -28,6 +28,8 @@ struct Case {
     code: i32,
     /// Words the first line of the error message must hold.
     first_line: &'static [&'static str],
+    /// Environment variables to set; `{dir}` is the temporary folder.
+    env: &'static [(&'static str, &'static str)],
 }
 
 fn case(
@@ -36,7 +38,7 @@ fn case(
     files: Vec<(&'static str, Vec<u8>)>,
     first_line: &'static [&'static str],
 ) -> Case {
-    Case { name, args, files, code: 2, first_line }
+    Case { name, args, files, code: 2, first_line, env: &[] }
 }
 
 /// A file named `name` holding `bytes`.
@@ -551,6 +553,20 @@ fn cases() -> Vec<Case> {
                 "it keeps 1000000 of its 1000000 points",
             ],
         ),
+        case(
+            "solve: more correspondences than method sc2 takes",
+            &["solve", "{dir}/many.npy", "--inlier-threshold-m", "0.1"],
+            file(
+                "many.npy",
+                npy(
+                    "{'descr': '<f4', 'fortran_order': False, 'shape': (32769, 6), }",
+                    &(0..32769 * 6)
+                        .flat_map(|i| ((i % 1013) as f32 * 0.01).to_le_bytes())
+                        .collect::<Vec<u8>>(),
+                ),
+            ),
+            &["many.npy", "32769 correspondences: method sc2 takes at most 32768"],
+        ),
         // Models.
         case(
             "--model missing.onnx",
@@ -570,6 +586,26 @@ fn cases() -> Vec<Case> {
             file("bogus.onnx", "not a model"),
             &["bogus.onnx"],
         ),
+        Case {
+            env: &[("ORT_DYLIB_PATH", "{dir}/libonnxruntime.so")],
+            ..case(
+                "--method dfc with ORT_DYLIB_PATH at a file that is not a library",
+                &["register", "{good}", "{good}", "--method", "dfc"],
+                file("libonnxruntime.so", "not a library"),
+                &["ONNX Runtime: cannot load the library", "libonnxruntime.so"],
+            )
+        },
+        // The default method needs no ONNX Runtime: a broken ORT_DYLIB_PATH is never loaded.
+        Case {
+            code: 0,
+            env: &[("ORT_DYLIB_PATH", "{dir}/libonnxruntime.so")],
+            ..case(
+                "the default method with ORT_DYLIB_PATH at a file that is not a library",
+                &["register", "{good}", "{good}"],
+                file("libonnxruntime.so", "not a library"),
+                &[],
+            )
+        },
         case(
             "--method sc2 with --model",
             &["register", "{good}", "{good}", "--method", "sc2", "--model", "{dir}/bogus.onnx"],
@@ -594,11 +630,13 @@ fn peak_rss_bytes(pid: u32) -> Option<u64> {
     Some(line.split_whitespace().nth(1)?.parse::<u64>().ok()? * 1024)
 }
 
-/// Runs the binary with `args` in `dir`, killing it after [`TIME_LIMIT`].
-fn run(dir: &Path, args: &[String]) -> Run {
+/// Runs the binary with `args` and the environment variables `env` in `dir`, killing it after
+/// [`TIME_LIMIT`].
+fn run(dir: &Path, args: &[String], env: &[(&str, String)]) -> Run {
     let start = Instant::now();
     let mut child = Command::new(env!("CARGO_BIN_EXE_dfc"))
         .args(args)
+        .envs(env.iter().map(|(k, v)| (k, v)))
         .current_dir(dir)
         .stdin(Stdio::null())
         .stdout(Stdio::null())
@@ -640,7 +678,8 @@ fn every_bad_input_exits_with_its_message_in_bounded_time_and_memory() {
         }
         let args: Vec<String> =
             case.args.iter().map(|a| a.replace("{dir}", &d).replace("{good}", &good)).collect();
-        let r = run(dir.path(), &args);
+        let env: Vec<(&str, String)> = case.env.iter().map(|(k, v)| (*k, v.replace("{dir}", &d))).collect();
+        let r = run(dir.path(), &args, &env);
         // The message's first line (warnings may come before it).
         let first = r.stderr.lines().find(|l| l.contains("error")).unwrap_or_default();
         let mut wrong = Vec::new();

@@ -498,6 +498,8 @@ impl Registrar {
     /// # Errors
     /// Method `dfc` only: [`Error::Model`] if the model cannot be found or used,
     /// [`Error::Io`] if its file cannot be read, [`Error::Runtime`] if ONNX Runtime fails.
+    /// Method `sc2`: [`Error::InvalidInput`] with more than
+    /// [`crate::solver::sc2::MAX_CORRESPONDENCES`] correspondences.
     pub fn register_prepared(&self, prepared: Prepared) -> Result<Registration> {
         let Prepared {
             source,
@@ -618,6 +620,8 @@ impl Registrar {
     /// # Errors
     /// Method `dfc` only: [`Error::Model`] if the model cannot be found or used,
     /// [`Error::Io`] if its file cannot be read, [`Error::Runtime`] if ONNX Runtime fails.
+    /// Method `sc2`: [`Error::InvalidInput`] with more than
+    /// [`crate::solver::sc2::MAX_CORRESPONDENCES`] correspondences.
     pub fn register_correspondences(&self, corr: Correspondences, tau_m: f64) -> Result<Registration> {
         let t0 = Instant::now();
         let outcome = self.solve_correspondences(&corr, tau_m)?;
@@ -681,6 +685,8 @@ impl Registrar {
     /// # Errors
     /// Method `dfc` only: [`Error::Model`] if the model cannot be found or used,
     /// [`Error::Io`] if its file cannot be read, [`Error::Runtime`] if ONNX Runtime fails.
+    /// Method `sc2`: [`Error::InvalidInput`] with more than
+    /// [`crate::solver::sc2::MAX_CORRESPONDENCES`] correspondences.
     pub fn solve_correspondences(&self, corr: &Correspondences, tau_m: f64) -> Result<SolveOutcome> {
         self.solve_with(corr, tau_m, Search::Configured)
     }
@@ -688,6 +694,13 @@ impl Registrar {
     /// [`Self::solve_correspondences`], with the wide search allowed or not.
     fn solve_with(&self, corr: &Correspondences, tau_m: f64, search: Search) -> Result<SolveOutcome> {
         let s = &self.config.solver;
+        if s.method == Method::Sc2 && corr.len() > sc2::MAX_CORRESPONDENCES {
+            return Err(Error::InvalidInput(format!(
+                "{} correspondences: method sc2 takes at most {} (its compatibility bit matrix is N^2 / 8 bytes); use --method geometric (memory linear in N) or fewer correspondences",
+                corr.len(),
+                sc2::MAX_CORRESPONDENCES
+            )));
+        }
         let mut network_ms = 0.0;
         let mut model_load_ms = 0.0;
         let result = match s.method {
