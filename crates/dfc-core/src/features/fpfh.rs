@@ -167,9 +167,10 @@ fn pair_bins_lanes(
         let phi = dot(v, b);
         let alpha = atan2_approx(dot(w, b), dot(a, b));
         let t = scaled(alpha, phi, theta);
-        let edge = (t[0] + 0.5) as i32 as f64;
-        // `!(x > margin)`, so that a `NaN` goes to the definition too.
-        exact[l] = len == 0.0 || vn == 0.0 || !((t[0] - edge).abs() > ALPHA_EDGE_MARGIN);
+        let edge = f64::from((t[0] + 0.5) as i32);
+        // A `NaN` goes to the definition too.
+        let off_edge = (t[0] - edge).abs();
+        exact[l] = len == 0.0 || vn == 0.0 || off_edge.is_nan() || off_edge <= ALPHA_EDGE_MARGIN;
         bins[l] = t.map(|x| bin(x) as u8);
     }
     (bins, exact)
@@ -298,7 +299,7 @@ fn fpfh_group(
         if nbs[g].len() <= 1 {
             continue;
         }
-        let norm = sum[g].map(|s| if s != 0.0 { 100.0 / s } else { s });
+        let norm = sum[g].map(|s| if s == 0.0 { s } else { 100.0 / s });
         let own = &spfh[first + g];
         for k in 0..FPFH_DIM {
             out[g][k] = (acc[g][k] * norm[k / BINS] + own[k]) as f32;
@@ -579,7 +580,7 @@ mod tests {
         let mut worst = 0.0f64;
         let steps = 200_000;
         for s in 0..=steps {
-            let angle = -std::f64::consts::PI + 2.0 * std::f64::consts::PI * s as f64 / steps as f64;
+            let angle = -std::f64::consts::PI + 2.0 * std::f64::consts::PI * f64::from(s) / f64::from(steps);
             for r in [1e-3, 1.0, 7.5e4] {
                 let (y, x) = (r * angle.sin(), r * angle.cos());
                 worst = worst.max((atan2_approx(y, x) - y.atan2(x)).abs());
