@@ -167,9 +167,10 @@ fn pair_bins_lanes(
         let phi = dot(v, b);
         let alpha = atan2_approx(dot(w, b), dot(a, b));
         let t = scaled(alpha, phi, theta);
-        let edge = (t[0] + 0.5) as i32 as f64;
-        // `!(x > margin)`, so that a `NaN` goes to the definition too.
-        exact[l] = len == 0.0 || vn == 0.0 || !((t[0] - edge).abs() > ALPHA_EDGE_MARGIN);
+        let edge = f64::from((t[0] + 0.5) as i32);
+        // False for a `NaN`, which goes to the definition too.
+        let off_edge = (t[0] - edge).abs() > ALPHA_EDGE_MARGIN;
+        exact[l] = len == 0.0 || vn == 0.0 || !off_edge;
         bins[l] = t.map(|x| bin(x) as u8);
     }
     (bins, exact)
@@ -298,7 +299,7 @@ fn fpfh_group(
         if nbs[g].len() <= 1 {
             continue;
         }
-        let norm = sum[g].map(|s| if s != 0.0 { 100.0 / s } else { s });
+        let norm = sum[g].map(|s| if s == 0.0 { s } else { 100.0 / s });
         let own = &spfh[first + g];
         for k in 0..FPFH_DIM {
             out[g][k] = (acc[g][k] * norm[k / BINS] + own[k]) as f32;
@@ -575,11 +576,56 @@ mod tests {
     }
 
     #[test]
+    fn lanes_agree_with_the_definition_pair_by_pair() {
+        // Every neighbour pair of the demo pair's source at the pipeline's settings: the lanes
+        // the kernel keeps have the definition's bins; the polynomial alone would move a few
+        // alpha bins, which the lanes sent to `atan2` cover.
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/demo");
+        let cloud = crate::io::read_cloud(dir.join("cloud_bin_1.ply")).unwrap();
+        let down = crate::geometry::voxel_down(&cloud, 0.05).unwrap();
+        let pts = &down.points;
+        let idx = PointIndex::new(pts).unwrap();
+        let nrm = estimate_normals(pts, &idx, 0.1, 30, NormalOrientation::TowardsCentroid);
+        let search = crate::geometry::index::RadiusSearch::new(pts, &idx, 0.25);
+        let (mut pairs, mut sent, mut moved) = (0usize, 0usize, 0usize);
+        let mut nb = Vec::new();
+        for i in 0..pts.len() {
+            search.knn_within(&pts[i], 100, &mut nb);
+            let (p, n1) = (v3(pts[i]), v3(nrm[i]));
+            for chunk in nb[1..].chunks(LANES) {
+                let mut q = [[0.0f64; LANES]; 3];
+                let mut m = [[0.0f64; LANES]; 3];
+                for (l, &(j, _)) in chunk.iter().enumerate() {
+                    for c in 0..3 {
+                        q[c][l] = f64::from(pts[j as usize][c]);
+                        m[c][l] = f64::from(nrm[j as usize][c]);
+                    }
+                }
+                let (bins, exact) = pair_bins_lanes(p, n1, &q, &m);
+                for (l, &(j, _)) in chunk.iter().enumerate() {
+                    let want = pair_bins(p, n1, v3(pts[j as usize]), v3(nrm[j as usize]));
+                    let got = bins[l].map(usize::from);
+                    pairs += 1;
+                    if exact[l] {
+                        sent += 1;
+                        moved += usize::from(got != want);
+                    } else {
+                        assert_eq!(got, want, "pair {i}-{j}");
+                    }
+                }
+            }
+        }
+        println!("{pairs} pairs, {sent} sent to atan2, {moved} of them binned differently by the polynomial");
+        assert!(pairs > 100_000);
+        assert!(sent * 100 < pairs, "{sent} of {pairs} pairs sent to atan2");
+    }
+
+    #[test]
     fn atan2_approx_within_its_bound() {
         let mut worst = 0.0f64;
         let steps = 200_000;
         for s in 0..=steps {
-            let angle = -std::f64::consts::PI + 2.0 * std::f64::consts::PI * s as f64 / steps as f64;
+            let angle = -std::f64::consts::PI + 2.0 * std::f64::consts::PI * f64::from(s) / f64::from(steps);
             for r in [1e-3, 1.0, 7.5e4] {
                 let (y, x) = (r * angle.sin(), r * angle.cos());
                 worst = worst.max((atan2_approx(y, x) - y.atan2(x)).abs());
