@@ -25,20 +25,64 @@ fn voxel_keys(points: &[Point], voxel_size_m: f64) -> Result<Vec<(u64, u32)>> {
         )));
     }
     let lo = lo.map(f64::from);
+    let cell = |p: &Point, k: usize| ((f64::from(p[k]) - lo[k]) * inv).floor().max(0.0) as u64;
+    // Every cell coordinate lies in `0..=span` (the maximum's is `span`, by the same operations),
+    // so the mixed-radix key `(x * ny + y) * nz + z` orders voxels as the 21-bit fields do.
+    let n = span.map(|s| s as u64 + 1);
+    if let Some(cells) = n[0].checked_mul(n[1]).and_then(|c| c.checked_mul(n[2])).filter(|&c| c <= 1 << 32) {
+        let keys: Vec<(u32, u32)> = points
+            .par_iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let key = (cell(p, 0).min(n[0] - 1) * n[1] + cell(p, 1).min(n[1] - 1)) * n[2]
+                    + cell(p, 2).min(n[2] - 1);
+                (key as u32, i as u32)
+            })
+            .collect();
+        let bits = 64 - (cells - 1).leading_zeros();
+        return Ok(radix_sort_by_key(keys, bits).into_iter().map(|(k, i)| (u64::from(k), i)).collect());
+    }
     let mut keys: Vec<(u64, u32)> = points
         .par_iter()
         .enumerate()
         .map(|(i, p)| {
             let mut key = 0u64;
             for k in 0..3 {
-                let c = ((f64::from(p[k]) - lo[k]) * inv).floor().max(0.0) as u64;
-                key = (key << 21) | c.min((1 << 21) - 1);
+                key = (key << 21) | cell(p, k).min((1 << 21) - 1);
             }
             (key, i as u32)
         })
         .collect();
     keys.par_sort_unstable();
     Ok(keys)
+}
+
+/// Sorts `(key, index)` pairs by keys below `1 << bits`, stably (least significant digit first):
+/// pairs in index order come out in `(key, index)` order, as a comparison sort of the pairs
+/// would give them, in a few linear passes.
+fn radix_sort_by_key(mut v: Vec<(u32, u32)>, bits: u32) -> Vec<(u32, u32)> {
+    const DIGIT: u32 = 11;
+    const MASK: u32 = (1 << DIGIT) - 1;
+    let mut out = vec![(0, 0); v.len()];
+    let mut shift = 0;
+    while shift < bits {
+        let mut start = vec![0usize; 1 << DIGIT];
+        for &(k, _) in &v {
+            start[((k >> shift) & MASK) as usize] += 1;
+        }
+        let mut sum = 0;
+        for s in &mut start {
+            (*s, sum) = (sum, sum + *s);
+        }
+        for &e in &v {
+            let d = ((e.0 >> shift) & MASK) as usize;
+            out[start[d]] = e;
+            start[d] += 1;
+        }
+        std::mem::swap(&mut v, &mut out);
+        shift += DIGIT;
+    }
+    v
 }
 
 /// The bounding box `(min, max)` of `points` (infinite, inverted, for none).
@@ -188,6 +232,46 @@ mod tests {
         assert!(voxel_down(&cloud, f64::NAN).is_err());
         let wide = PointCloud::new(vec![[0.0; 3], [1.0e6, 0.0, 0.0]]);
         assert!(voxel_down(&wide, 1e-3).is_err());
+    }
+
+    #[test]
+    fn radix_keys_order_as_the_bit_fields() {
+        // The compact keys and their radix sort against the 21-bit fields and a comparison sort,
+        // on clouds whose cells need one, two and three radix passes.
+        for (scale, voxel) in [(0.5f32, 0.1), (3.0, 0.05), (6.0, 0.016)] {
+            let pts: Vec<Point> = (0..20_000)
+                .map(|i| {
+                    let t = i as f32;
+                    [
+                        scale * (t * 0.37).sin(),
+                        scale * (t * 0.011).cos(),
+                        scale * ((t * 0.7).sin() * 0.5 + 0.5),
+                    ]
+                })
+                .collect();
+            let got = voxel_keys(&pts, voxel).unwrap();
+            let (lo, _) = bounds(&pts);
+            let inv = 1.0 / voxel;
+            let mut want: Vec<(u64, u32)> = pts
+                .iter()
+                .enumerate()
+                .map(|(i, p)| {
+                    let mut key = 0u64;
+                    for k in 0..3 {
+                        let c = ((f64::from(p[k]) - f64::from(lo[k])) * inv).floor().max(0.0) as u64;
+                        key = (key << 21) | c.min((1 << 21) - 1);
+                    }
+                    (key, i as u32)
+                })
+                .collect();
+            want.sort_unstable();
+            assert_eq!(got.len(), want.len());
+            for (g, w) in got.iter().zip(&want) {
+                assert_eq!(g.1, w.1);
+            }
+            let runs = |k: &[(u64, u32)]| k.windows(2).filter(|w| w[0].0 != w[1].0).count();
+            assert_eq!(runs(&got), runs(&want));
+        }
     }
 
     #[test]
