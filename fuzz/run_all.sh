@@ -14,13 +14,27 @@ targets=("$@")
 if [ ${#targets[@]} -eq 0 ]; then
   mapfile -t targets < <(cargo +nightly fuzz list)
 fi
+# Targets built without debug assertions (`-O`, in their own target folder, since the flags
+# differ): `las` reaches the `laz` crate's decoder, whose `debug_assert!(sym < (1 << 16))`
+# (laz 0.13, decoders.rs) fires on corrupt arithmetic-coded data. Release builds, which users
+# run, have no such assertion: there the decoder returns garbage, which our reader then reports
+# or reads as points (README.md, "Findings"). Our own code keeps its assertions in every other
+# target.
+no_debug_assertions=(las)
 # Built once, then the binaries are run: edits made while it fuzzes do not rebuild them.
+host="$(rustc +nightly -vV | sed -n 's/^host: //p')"
+bin="target/$host/release"
+bin_nda="target/no-debug-assertions/$host/release"
 nice -n 15 cargo +nightly fuzz build || exit 2
-bin="target/$(rustc +nightly -vV | sed -n 's/^host: //p')/release"
+for t in "${no_debug_assertions[@]}"; do
+  nice -n 15 cargo +nightly fuzz build -O --target-dir target/no-debug-assertions "$t" || exit 2
+done
 mkdir -p runs/logs
 for t in "${targets[@]}"; do
   mkdir -p "runs/$t" "artifacts/$t"
-  nice -n 15 "$bin/$t" "runs/$t" "corpus/$t" -artifact_prefix="artifacts/$t/" \
+  exe="$bin/$t"
+  [[ " ${no_debug_assertions[*]} " == *" $t "* ]] && exe="$bin_nda/$t"
+  nice -n 15 "$exe" "runs/$t" "corpus/$t" -artifact_prefix="artifacts/$t/" \
     -max_total_time="$seconds" -rss_limit_mb=2048 -timeout=10 -print_final_stats=1 \
     > "runs/logs/$t.log" 2>&1
   status=$?
