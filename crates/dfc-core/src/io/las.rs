@@ -35,6 +35,7 @@ pub fn parse_las(bytes: Vec<u8>, path: &Path) -> Result<PointCloud> {
     let data_start = bytes.get(96..100).and_then(|b| b.try_into().ok()).map_or(0, u32::from_le_bytes);
     let len = (bytes.len() as u64).saturating_sub(u64::from(data_start));
     check_laz_chunk_table(&bytes, data_start, path)?;
+    check_laszip_items(&bytes, path)?;
     let mut reader = Reader::new(Cursor::new(bytes)).map_err(fmt)?;
     let header = reader.header();
     let declared = header.number_of_points();
@@ -124,6 +125,47 @@ fn check_laz_chunk_table(bytes: &[u8], data_start: u32, path: &Path) -> Result<(
     Ok(())
 }
 
+/// Checks that a LAZ file's LASzip record lists at least one compressed item before the `laz`
+/// crate builds its decompressor from them: with none it panics (`laz` 0.13,
+/// `laszip/details.rs`, an `expect`, in release builds too; found by fuzzing,
+/// `fuzz/corpus/las/crash-b91501cd...`). The record is the variable-length record with user id
+/// `laszip encoded` and record id 22204 in the header's list (header size: bytes 94..96; count
+/// of records: bytes 100..104; each record: a 54-byte header, then its data, whose item count is
+/// the u16 at byte 32). A file without the record is left to the crate's own error.
+///
+/// # Errors
+/// [`Error::Format`] naming `path` for a LASzip record that lists no items.
+fn check_laszip_items(bytes: &[u8], path: &Path) -> Result<()> {
+    let compressed = bytes.get(104).is_some_and(|&f| f & 0x80 != 0);
+    let u16_at =
+        |at: usize| -> Option<u16> { Some(u16::from_le_bytes(bytes.get(at..at + 2)?.try_into().ok()?)) };
+    let u32_at =
+        |at: usize| -> Option<u32> { Some(u32::from_le_bytes(bytes.get(at..at + 4)?.try_into().ok()?)) };
+    let (Some(header_size), Some(records)) = (u16_at(94), u32_at(100)) else { return Ok(()) };
+    if !compressed {
+        return Ok(());
+    }
+    let mut at = usize::from(header_size);
+    for _ in 0..records {
+        let (Some(user_id), Some(record_id), Some(length)) =
+            (bytes.get(at + 2..at + 18), u16_at(at + 18), u16_at(at + 20))
+        else {
+            return Ok(());
+        };
+        let data = at + 54;
+        if user_id.starts_with(b"laszip encoded") && record_id == 22204 {
+            return match u16_at(data + 32) {
+                Some(0) => {
+                    Err(Error::format(path, "corrupt LAZ: its LASzip record lists no compressed items"))
+                }
+                _ => Ok(()),
+            };
+        }
+        at = data + usize::from(length);
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use las::point::Format;
@@ -167,6 +209,28 @@ mod tests {
             writer.write_point(point).unwrap();
         }
         writer.into_inner().unwrap().into_inner()
+    }
+
+    #[test]
+    fn a_laszip_record_without_items_is_an_error_not_a_panic() {
+        let mut laz = written_by_las(true);
+        let header_size = usize::from(u16::from_le_bytes(laz[94..96].try_into().unwrap()));
+        let records = u32::from_le_bytes(laz[100..104].try_into().unwrap());
+        let mut at = header_size;
+        let mut found = false;
+        for _ in 0..records {
+            let record_id = u16::from_le_bytes(laz[at + 18..at + 20].try_into().unwrap());
+            let length = usize::from(u16::from_le_bytes(laz[at + 20..at + 22].try_into().unwrap()));
+            if &laz[at + 2..at + 16] == b"laszip encoded" && record_id == 22204 {
+                laz[at + 54 + 32..at + 54 + 34].copy_from_slice(&0u16.to_le_bytes());
+                found = true;
+                break;
+            }
+            at += 54 + length;
+        }
+        assert!(found, "the writer's LAZ has a LASzip record");
+        let e = parse_las(laz, Path::new("items.laz")).unwrap_err().to_string();
+        assert!(e.contains("items.laz") && e.contains("lists no compressed items"), "{e}");
     }
 
     #[test]
