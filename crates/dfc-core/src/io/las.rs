@@ -125,7 +125,7 @@ fn check_laz_chunk_table(bytes: &[u8], data_start: u32, path: &Path) -> Result<(
     Ok(())
 }
 
-/// Checks that a LAZ file's LASzip record lists at least one compressed item before the `laz`
+/// Checks that a LAZ file's `LASzip` record lists at least one compressed item before the `laz`
 /// crate builds its decompressor from them: with none it panics (`laz` 0.13,
 /// `laszip/details.rs`, an `expect`, in release builds too; found by fuzzing,
 /// `fuzz/corpus/las/crash-b91501cd...`). The record is the variable-length record with user id
@@ -134,7 +134,7 @@ fn check_laz_chunk_table(bytes: &[u8], data_start: u32, path: &Path) -> Result<(
 /// the u16 at byte 32). A file without the record is left to the crate's own error.
 ///
 /// # Errors
-/// [`Error::Format`] naming `path` for a LASzip record that lists no items.
+/// [`Error::Format`] naming `path` for a `LASzip` record that lists no items.
 fn check_laszip_items(bytes: &[u8], path: &Path) -> Result<()> {
     let compressed = bytes.get(104).is_some_and(|&f| f & 0x80 != 0);
     let u16_at =
