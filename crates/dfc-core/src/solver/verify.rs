@@ -142,16 +142,7 @@ pub fn flat_at_threshold(points: &[Point], tau_m: f64) -> Option<String> {
     if points.len() < 3 {
         return None;
     }
-    let c = centroid(points);
-    let mut cov = [[0.0f64; 3]; 3];
-    for p in points {
-        let d = [f64::from(p[0]) - c[0], f64::from(p[1]) - c[1], f64::from(p[2]) - c[2]];
-        for r in 0..3 {
-            for k in r..3 {
-                cov[r][k] += d[r] * d[k];
-            }
-        }
-    }
+    let (c, cov) = scatter(points);
     let normal = sym_eigen3(&cov).vectors[0];
     let near = points
         .iter()
@@ -285,12 +276,9 @@ pub fn refinement_leaves_evidence(
     })
 }
 
-/// Standard deviations of `points` along their principal axes, ascending, in metres.
-#[must_use]
-pub fn principal_spreads(points: &[Point]) -> [f64; 3] {
-    if points.len() < 2 {
-        return [0.0; 3];
-    }
+/// The centroid of `points` and their scatter matrix about it (sums of outer products, upper
+/// triangle filled).
+fn scatter(points: &[Point]) -> ([f64; 3], [[f64; 3]; 3]) {
     let c = centroid(points);
     let mut cov = [[0.0f64; 3]; 3];
     for p in points {
@@ -301,6 +289,16 @@ pub fn principal_spreads(points: &[Point]) -> [f64; 3] {
             }
         }
     }
+    (c, cov)
+}
+
+/// Standard deviations of `points` along their principal axes, ascending, in metres.
+#[must_use]
+pub fn principal_spreads(points: &[Point]) -> [f64; 3] {
+    if points.len() < 2 {
+        return [0.0; 3];
+    }
+    let (_, mut cov) = scatter(points);
     let n = points.len() as f64;
     for row in &mut cov {
         for v in row.iter_mut() {
