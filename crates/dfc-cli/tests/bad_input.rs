@@ -10,6 +10,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+mod common;
+use common::{npy, ply_binary};
+
 /// A case that takes longer has hung (a good one takes well under a second; a debug build of the
 /// test binary on a loaded machine gets the slack).
 const TIME_LIMIT: Duration = Duration::from_secs(20);
@@ -58,35 +61,6 @@ fn ply_ascii(n: usize, body: &str) -> String {
     format!(
         "ply\nformat ascii 1.0\nelement vertex {n}\nproperty float x\nproperty float y\nproperty float z\nend_header\n{body}"
     )
-}
-
-/// A binary little-endian PLY of `points`.
-fn ply_binary(points: &[[f32; 3]]) -> Vec<u8> {
-    let mut out = format!(
-        "ply\nformat binary_little_endian 1.0\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nend_header\n",
-        points.len()
-    )
-    .into_bytes();
-    for p in points {
-        for c in p {
-            out.extend_from_slice(&c.to_le_bytes());
-        }
-    }
-    out
-}
-
-/// An NPY file with header dictionary `dict` followed by `data`.
-fn npy(dict: &str, data: &[u8]) -> Vec<u8> {
-    let mut header = dict.to_string();
-    while !(10 + header.len() + 1).is_multiple_of(64) {
-        header.push(' ');
-    }
-    header.push('\n');
-    let mut out = b"\x93NUMPY\x01\x00".to_vec();
-    out.extend_from_slice(&(header.len() as u16).to_le_bytes());
-    out.extend_from_slice(header.as_bytes());
-    out.extend_from_slice(data);
-    out
 }
 
 /// A PCD header for `n` points of x, y, z floats, with the given DATA line.

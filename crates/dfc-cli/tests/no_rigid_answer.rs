@@ -8,21 +8,13 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+mod common;
+
 const METHODS: [&str; 4] = ["sc2", "geometric", "ransac", "dfc"];
 
 /// A binary little-endian PLY of `points`.
 fn write_ply(path: &Path, points: &[[f32; 3]]) {
-    let mut out = format!(
-        "ply\nformat binary_little_endian 1.0\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nend_header\n",
-        points.len()
-    )
-    .into_bytes();
-    for p in points {
-        for c in p {
-            out.extend_from_slice(&c.to_le_bytes());
-        }
-    }
-    std::fs::write(path, out).unwrap();
+    std::fs::write(path, common::ply_binary(points)).unwrap();
 }
 
 /// The points of the demo cloud (a binary PLY of float x, y, z).

@@ -7,6 +7,8 @@
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
+mod common;
+
 /// `n` correspondences in a 10 m cube, the first 5 % following a rotation of 90 degrees about z
 /// and a translation of (1, 2, 3) m, as an (n, 6) float32 NPY.
 fn npy(n: usize) -> Vec<u8> {
@@ -15,22 +17,15 @@ fn npy(n: usize) -> Vec<u8> {
         state = state.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
         ((state >> 40) as f32) / (1u64 << 24) as f32 * 10.0 - 5.0
     };
-    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({n}, 6), }}");
-    while !(10 + header.len() + 1).is_multiple_of(64) {
-        header.push(' ');
-    }
-    header.push('\n');
-    let mut out = b"\x93NUMPY\x01\x00".to_vec();
-    out.extend_from_slice(&(header.len() as u16).to_le_bytes());
-    out.extend_from_slice(header.as_bytes());
+    let mut data = Vec::with_capacity(n * 24);
     for i in 0..n {
         let p = [rnd(), rnd(), rnd()];
         let q = if i < n / 20 { [-p[1] + 1.0, p[0] + 2.0, p[2] + 3.0] } else { [rnd(), rnd(), rnd()] };
         for v in p.iter().chain(&q) {
-            out.extend_from_slice(&v.to_le_bytes());
+            data.extend_from_slice(&v.to_le_bytes());
         }
     }
-    out
+    common::npy(&format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({n}, 6), }}"), &data)
 }
 
 /// Runs `dfc solve FILE --method METHOD --json`: the exit code, the number of inliers and the
