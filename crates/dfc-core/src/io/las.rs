@@ -78,6 +78,12 @@ fn eight_bit(colors: &[[u16; 3]]) -> Option<Vec<Rgb>> {
     Some(colors.iter().map(|c| c.map(scale)).collect())
 }
 
+/// Whether the header marks the points as LASzip-compressed: bit 7 of the point data format,
+/// byte 104 of the header.
+fn laszip_compressed(bytes: &[u8]) -> bool {
+    bytes.get(104).is_some_and(|&f| f & 0x80 != 0)
+}
+
 /// Checks the chunk count of a LAZ file's chunk table against the file's size before the `laz`
 /// crate allocates a table of that many entries (a corrupt count of 4 billion asks for 68 GB and
 /// aborts the process; found by fuzzing, `fuzz/corpus/las/crash-c4d938c3...`). Every chunk holds
@@ -89,8 +95,7 @@ fn eight_bit(colors: &[[u16; 3]]) -> Option<Vec<Rgb>> {
 /// # Errors
 /// [`Error::Format`] naming `path` for a chunk count larger than the file.
 fn check_laz_chunk_table(bytes: &[u8], data_start: u32, path: &Path) -> Result<()> {
-    // Bit 7 of the point data format (byte 104 of the header) marks LASzip compression.
-    let compressed = bytes.get(104).is_some_and(|&f| f & 0x80 != 0);
+    let compressed = laszip_compressed(bytes);
     let i64_at = |at: usize| -> Option<i64> {
         Some(i64::from_le_bytes(bytes.get(at..at.checked_add(8)?)?.try_into().ok()?))
     };
@@ -136,15 +141,14 @@ fn check_laz_chunk_table(bytes: &[u8], data_start: u32, path: &Path) -> Result<(
 /// # Errors
 /// [`Error::Format`] naming `path` for a `LASzip` record that lists no items.
 fn check_laszip_items(bytes: &[u8], path: &Path) -> Result<()> {
-    let compressed = bytes.get(104).is_some_and(|&f| f & 0x80 != 0);
+    if !laszip_compressed(bytes) {
+        return Ok(());
+    }
     let u16_at =
         |at: usize| -> Option<u16> { Some(u16::from_le_bytes(bytes.get(at..at + 2)?.try_into().ok()?)) };
     let u32_at =
         |at: usize| -> Option<u32> { Some(u32::from_le_bytes(bytes.get(at..at + 4)?.try_into().ok()?)) };
     let (Some(header_size), Some(records)) = (u16_at(94), u32_at(100)) else { return Ok(()) };
-    if !compressed {
-        return Ok(());
-    }
     let mut at = usize::from(header_size);
     for _ in 0..records {
         let (Some(user_id), Some(record_id), Some(length)) =

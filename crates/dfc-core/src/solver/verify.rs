@@ -69,21 +69,32 @@ impl Hypothesis {
 /// ambiguous (symmetric rooms, repeated structure) or the winner is itself a chance alignment.
 #[must_use]
 pub fn runner_up_inliers(c: &Correspondences, mask: &[bool], hypotheses: &[Hypothesis], tau_m: f64) -> usize {
+    most_explained(c, mask, hypotheses, |h| h.target_from_source.to_f32(), tau_m)
+}
+
+/// The most correspondences outside `mask` that the 3 x 4 matrix `matrix(item)` of any of
+/// `items` brings within `tau_m`; 0 if none.
+fn most_explained<T: Sync>(
+    c: &Correspondences,
+    mask: &[bool],
+    items: &[T],
+    matrix: impl Fn(&T) -> [[f32; 4]; 3] + Sync,
+    tau_m: f64,
+) -> usize {
     use rayon::prelude::*;
+    items.par_iter().map(|item| count_within(c, mask, false, &matrix(item), tau_m)).max().unwrap_or(0)
+}
+
+/// Correspondences whose `mask` entry is `in_mask` and whose residual under the 3 x 4 matrix `m`
+/// is below `tau_m`.
+fn count_within(c: &Correspondences, mask: &[bool], in_mask: bool, m: &[[f32; 4]; 3], tau_m: f64) -> usize {
     let tau2 = (tau_m * tau_m) as f32;
-    hypotheses
-        .par_iter()
-        .map(|h| {
-            let m = h.target_from_source.to_f32();
-            c.source
-                .iter()
-                .zip(&c.target)
-                .zip(mask)
-                .filter(|((x, y), inlier)| !**inlier && dist2(apply_f32(&m, **x), **y) < tau2)
-                .count()
-        })
-        .max()
-        .unwrap_or(0)
+    c.source
+        .iter()
+        .zip(&c.target)
+        .zip(mask)
+        .filter(|((x, y), inlier)| **inlier == in_mask && dist2(apply_f32(m, **x), **y) < tau2)
+        .count()
 }
 
 /// [`runner_up_inliers`] for reflections: the most correspondences that any of the improper
@@ -91,20 +102,7 @@ pub fn runner_up_inliers(c: &Correspondences, mask: &[bool], hypotheses: &[Hypot
 /// those outside `mask`; 0 if none.
 #[must_use]
 pub fn mirror_runner_up(c: &Correspondences, mask: &[bool], mirrors: &[[[f32; 4]; 3]], tau_m: f64) -> usize {
-    use rayon::prelude::*;
-    let tau2 = (tau_m * tau_m) as f32;
-    mirrors
-        .par_iter()
-        .map(|m| {
-            c.source
-                .iter()
-                .zip(&c.target)
-                .zip(mask)
-                .filter(|((x, y), inlier)| !**inlier && dist2(apply_f32(m, **x), **y) < tau2)
-                .count()
-        })
-        .max()
-        .unwrap_or(0)
+    most_explained(c, mask, mirrors, |m| *m, tau_m)
 }
 
 /// Whether a reflection explains the correspondences better than the rigid answer: the source is
@@ -259,15 +257,7 @@ pub fn refinement_leaves_evidence(
     refined: &Transform,
     tau_m: f64,
 ) -> Option<String> {
-    let m = refined.to_f32();
-    let tau2 = (tau_m * tau_m) as f32;
-    let kept = corr
-        .source
-        .iter()
-        .zip(&corr.target)
-        .zip(&result.inlier_mask)
-        .filter(|((x, y), inlier)| **inlier && dist2(apply_f32(&m, **x), **y) < tau2)
-        .count();
+    let kept = count_within(corr, &result.inlier_mask, true, &refined.to_f32(), tau_m);
     let n = result.num_inliers;
     (n > 0 && (kept as f64) < REFINED_KEEP_INLIERS * n as f64).then(|| {
         format!(
