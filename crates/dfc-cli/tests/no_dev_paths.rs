@@ -91,3 +91,28 @@ fn the_models_hold_no_exporter_stack_traces_or_paths() {
     }
     assert!(checked >= 2, "no model found under models/");
 }
+
+/// The `dfc` binary that cargo built for these tests names neither the checkout's folder nor the
+/// cargo home (where the dependencies' sources live): `scripts/rustc-remap.sh`, the rustc wrapper
+/// of `.cargo/config.toml`, remaps both (ARCHITECTURE.md, "Paths in the binary").
+#[test]
+fn the_binary_names_no_folder_of_the_build_machine() {
+    if let Some(wrapper) = option_env!("RUSTC_WRAPPER").filter(|w| !w.is_empty()) {
+        println!("skipped: built with RUSTC_WRAPPER={wrapper}, not the repository's remapping wrapper");
+        return;
+    }
+    let bytes = std::fs::read(env!("CARGO_BIN_EXE_dfc")).expect("the dfc binary cargo built");
+    let root = repository_root().canonicalize().expect("the checkout's folder");
+    let mut folders = vec![format!("{}/", root.display())];
+    let cargo_home = std::env::var_os("CARGO_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cargo")));
+    if let Some(home) = cargo_home.and_then(|h| h.canonicalize().ok()) {
+        folders.push(format!("{}/", home.display()));
+    }
+    for folder in folders {
+        let needle = folder.as_bytes();
+        let found = bytes.windows(needle.len()).filter(|w| *w == needle).count();
+        assert_eq!(found, 0, "{}: names {folder} {found} times", env!("CARGO_BIN_EXE_dfc"));
+    }
+}

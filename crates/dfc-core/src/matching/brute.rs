@@ -129,7 +129,10 @@ impl DescriptorBlocks {
         {
             #[target_feature(enable = "avx2,fma")]
             fn avx2(blocks: &DescriptorBlocks, task: &[Fpfh]) -> Vec<Option<(u32, f32, f32)>> {
-                blocks.scan_task(task)
+                // SAFETY: this function is compiled for AVX2 and FMA and only called where the
+                // CPU has both.
+                #[allow(unsafe_code)]
+                blocks.scan_task_with(task, |b, q| unsafe { scan_avx2(b, q) })
             }
             if level >= crate::simd::Level::Avx2 && crate::simd::level() >= crate::simd::Level::Avx2 {
                 // SAFETY: the CPU has AVX2 and FMA: `simd::level()` is at least `Avx2` only when
@@ -138,16 +141,21 @@ impl DescriptorBlocks {
                 return unsafe { avx2(self, task) };
             }
         }
-        self.scan_task(task)
+        self.scan_task_with(task, scan)
     }
 
+    /// The queries of `task` in groups of [`QUERIES`], each scanned by `kernel`.
     #[inline(always)]
-    fn scan_task(&self, task: &[Fpfh]) -> Vec<Option<(u32, f32, f32)>> {
+    fn scan_task_with(
+        &self,
+        task: &[Fpfh],
+        kernel: impl Fn(&[Block], [&Fpfh; QUERIES]) -> [LaneBest; QUERIES],
+    ) -> Vec<Option<(u32, f32, f32)>> {
         let mut out = Vec::with_capacity(task.len());
         for group in task.chunks(QUERIES) {
             // A short last group repeats its last query (and drops the repeats' answers).
             let q: [&Fpfh; QUERIES] = std::array::from_fn(|i| &group[i.min(group.len() - 1)]);
-            let best = scan(&self.blocks, q);
+            let best = kernel(&self.blocks, q);
             out.extend(best[..group.len()].iter().map(LaneBest::reduce));
         }
         out
@@ -183,6 +191,69 @@ fn scan(blocks: &[Block], q: [&Fpfh; QUERIES]) -> [LaneBest; QUERIES] {
         }
     }
     best
+}
+
+/// [`scan`] with AVX2 and FMA intrinsics: the same fused multiply-adds in the same order, so the
+/// same distances. The running best is kept with `min`/`max` instead of compares and blends
+/// (`second = min(max(d, first), second)`, `first = min(d, first)`, one blend for the block
+/// index), which is [`scan`]'s update because `second >= first` always holds; a NaN distance is
+/// first replaced by infinity, which [`scan`]'s update ignores as it ignores the NaN.
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(unsafe_code)]
+unsafe fn scan_avx2(blocks: &[Block], q: [&Fpfh; QUERIES]) -> [LaneBest; QUERIES] {
+    use std::arch::x86_64::{
+        __m256, __m256i, _CMP_LT_OQ, _mm256_blendv_ps, _mm256_castps_si256, _mm256_castsi256_ps, _mm256_cmp_ps,
+        _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_max_ps, _mm256_min_ps, _mm256_set1_epi32, _mm256_set1_ps,
+        _mm256_setzero_ps, _mm256_storeu_ps, _mm256_storeu_si256, _mm256_sub_ps,
+    };
+    const HALF: usize = LANES / 2;
+    let inf = _mm256_set1_ps(f32::INFINITY);
+    let mut first: [[__m256; 2]; QUERIES] = [[inf; 2]; QUERIES];
+    let mut second: [[__m256; 2]; QUERIES] = [[inf; 2]; QUERIES];
+    let mut block: [[__m256i; 2]; QUERIES] = [[_mm256_set1_epi32(-1); 2]; QUERIES];
+    for (b, blk) in blocks.iter().enumerate() {
+        let mut acc = [[_mm256_setzero_ps(); 2]; QUERIES];
+        for (k, bin) in blk.iter().enumerate() {
+            // SAFETY: a bin holds LANES = 2 * HALF floats; unaligned loads.
+            let (lo, hi) = unsafe { (_mm256_loadu_ps(bin.as_ptr()), _mm256_loadu_ps(bin.as_ptr().add(HALF))) };
+            for (a, query) in acc.iter_mut().zip(&q) {
+                let qk = _mm256_set1_ps(query[k]);
+                let d0 = _mm256_sub_ps(lo, qk);
+                a[0] = _mm256_fmadd_ps(d0, d0, a[0]);
+                let d1 = _mm256_sub_ps(hi, qk);
+                a[1] = _mm256_fmadd_ps(d1, d1, a[1]);
+            }
+        }
+        let index = _mm256_castsi256_ps(_mm256_set1_epi32(b as i32));
+        for qi in 0..QUERIES {
+            for h in 0..2 {
+                // min(NaN, inf) is inf: the second operand where either is NaN.
+                let d = _mm256_min_ps(acc[qi][h], inf);
+                let f = first[qi][h];
+                let closer = _mm256_cmp_ps::<_CMP_LT_OQ>(d, f);
+                second[qi][h] = _mm256_min_ps(_mm256_max_ps(d, f), second[qi][h]);
+                first[qi][h] = _mm256_min_ps(d, f);
+                block[qi][h] =
+                    _mm256_castps_si256(_mm256_blendv_ps(_mm256_castsi256_ps(block[qi][h]), index, closer));
+            }
+        }
+    }
+    let mut out = [LaneBest::EMPTY; QUERIES];
+    for (o, qi) in out.iter_mut().zip(0..QUERIES) {
+        for h in 0..2 {
+            // SAFETY: each lane array holds LANES = 2 * HALF values; unaligned stores.
+            unsafe {
+                _mm256_storeu_ps(o.first.as_mut_ptr().add(h * HALF), first[qi][h]);
+                _mm256_storeu_ps(o.second.as_mut_ptr().add(h * HALF), second[qi][h]);
+                _mm256_storeu_si256(o.block.as_mut_ptr().add(h * HALF).cast(), block[qi][h]);
+            }
+        }
+    }
+    out
 }
 
 #[cfg(test)]
@@ -242,8 +313,11 @@ mod tests {
 
     #[test]
     fn every_level_gives_the_same_bits() {
-        let features: Vec<Fpfh> =
+        let mut features: Vec<Fpfh> =
             (0..300).map(|i| std::array::from_fn(|k| ((i * 31 + k * 17) % 97) as f32 * 0.37)).collect();
+        // A NaN descriptor and a NaN query: every level ignores the NaN distances alike.
+        features[17][5] = f32::NAN;
+        features[270][3] = f32::NAN;
         let blocks = DescriptorBlocks::new(&features[..250]);
         let want = blocks.nearest_two_many(&features[250..]);
         crate::simd::for_each_level("brute-force matching", |level| {

@@ -83,7 +83,7 @@ impl BitMatrix {
         let sigma2 = (sigma_m * sigma_m) as f32;
         let mut bits = vec![0u64; n * words];
         bits.par_chunks_mut(words.max(1)).enumerate().for_each(|(i, out)| {
-            level.vectorised(|| compatible_row(soa, i, sigma2, out));
+            compatible_row_at(level, soa, i, sigma2, out);
             out[i / 64] &= !(1u64 << (i % 64));
         });
         Self { n, words, bits }
@@ -147,13 +147,72 @@ impl BitMatrix {
     }
 }
 
+/// [`compatible_row`] at `level`: eight pairs per AVX2 instruction, one `movemask` per eight
+/// bits, where the CPU has AVX2 (the same IEEE operations in the same order, so the same bits).
+fn compatible_row_at(level: Level, soa: &SoaCorrespondences, i: usize, sigma2: f32, out: &mut [u64]) {
+    #[cfg(target_arch = "x86_64")]
+    if level >= Level::Avx2 && simd::level() >= Level::Avx2 {
+        // SAFETY: the CPU supports AVX2 (checked just above).
+        #[allow(unsafe_code)]
+        return unsafe { compatible_row_avx2(soa, i, sigma2, out) };
+    }
+    compatible_row(soa, i, sigma2, out);
+}
+
+/// [`compatible_row`] with AVX2 intrinsics.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(unsafe_code)]
+unsafe fn compatible_row_avx2(soa: &SoaCorrespondences, i: usize, sigma2: f32, out: &mut [u64]) {
+    use std::arch::x86_64::{
+        _CMP_LT_OQ, _mm256_add_ps, _mm256_cmp_ps, _mm256_loadu_ps, _mm256_movemask_ps, _mm256_mul_ps,
+        _mm256_or_ps, _mm256_set1_ps, _mm256_setzero_ps, _mm256_sub_ps,
+    };
+    let n = soa.len();
+    let full = n / 64;
+    let (px, py, pz) = (_mm256_set1_ps(soa.sx[i]), _mm256_set1_ps(soa.sy[i]), _mm256_set1_ps(soa.sz[i]));
+    let (qx, qy, qz) = (_mm256_set1_ps(soa.tx[i]), _mm256_set1_ps(soa.ty[i]), _mm256_set1_ps(soa.tz[i]));
+    let (s2, four, zero) = (_mm256_set1_ps(sigma2), _mm256_set1_ps(4.0), _mm256_setzero_ps());
+    let cols = [&soa.sx[..n], &soa.sy[..n], &soa.sz[..n], &soa.tx[..n], &soa.ty[..n], &soa.tz[..n]];
+    for (w, word) in out.iter_mut().enumerate().take(full) {
+        let mut bits = 0u64;
+        for b in 0..8 {
+            let j = w * 64 + b * 8;
+            // SAFETY: j + 8 <= full * 64 <= n, the length of every column; unaligned loads.
+            let [sx, sy, sz, tx, ty, tz] = cols.map(|c| unsafe { _mm256_loadu_ps(c.as_ptr().add(j)) });
+            let (dx, dy, dz) = (_mm256_sub_ps(sx, px), _mm256_sub_ps(sy, py), _mm256_sub_ps(sz, pz));
+            let (ex, ey, ez) = (_mm256_sub_ps(tx, qx), _mm256_sub_ps(ty, qy), _mm256_sub_ps(tz, qz));
+            // a2 = dx * dx + dy * dy + dz * dz, left to right as in the scalar code; b2 alike.
+            let a2 = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)), _mm256_mul_ps(dz, dz));
+            let b2 = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(ex, ex), _mm256_mul_ps(ey, ey)), _mm256_mul_ps(ez, ez));
+            let s = _mm256_sub_ps(_mm256_add_ps(a2, b2), s2);
+            let lhs = _mm256_mul_ps(s, s);
+            let rhs = _mm256_mul_ps(_mm256_mul_ps(four, a2), b2);
+            let hit = _mm256_or_ps(_mm256_cmp_ps::<_CMP_LT_OQ>(s, zero), _mm256_cmp_ps::<_CMP_LT_OQ>(lhs, rhs));
+            bits |= u64::from(_mm256_movemask_ps(hit) as u8) << (b * 8);
+        }
+        *word = bits;
+    }
+    if full < out.len() {
+        compatible_words(soa, i, sigma2, out, full);
+    }
+}
+
 /// Sets bit `j` of `out` for every correspondence `j` compatible with `i` (see [`BitMatrix::new`]).
-#[inline(always)]
 fn compatible_row(soa: &SoaCorrespondences, i: usize, sigma2: f32, out: &mut [u64]) {
+    compatible_words(soa, i, sigma2, out, 0);
+}
+
+/// [`compatible_row`] from word `first` on.
+#[inline(always)]
+fn compatible_words(soa: &SoaCorrespondences, i: usize, sigma2: f32, out: &mut [u64], first: usize) {
     let (px, py, pz) = (soa.sx[i], soa.sy[i], soa.sz[i]);
     let (qx, qy, qz) = (soa.tx[i], soa.ty[i], soa.tz[i]);
     let n = soa.len();
-    for (w, word) in out.iter_mut().enumerate() {
+    for (w, word) in out.iter_mut().enumerate().skip(first) {
         let start = w * 64;
         let end = (start + 64).min(n);
         let (sx, sy, sz) = (&soa.sx[start..end], &soa.sy[start..end], &soa.sz[start..end]);
