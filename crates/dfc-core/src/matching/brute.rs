@@ -206,9 +206,9 @@ fn scan(blocks: &[Block], q: [&Fpfh; QUERIES]) -> [LaneBest; QUERIES] {
 #[allow(unsafe_code)]
 unsafe fn scan_avx2(blocks: &[Block], q: [&Fpfh; QUERIES]) -> [LaneBest; QUERIES] {
     use std::arch::x86_64::{
-        __m256, __m256i, _CMP_LT_OQ, _mm256_blendv_ps, _mm256_castps_si256, _mm256_castsi256_ps, _mm256_cmp_ps,
-        _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_max_ps, _mm256_min_ps, _mm256_set1_epi32, _mm256_set1_ps,
-        _mm256_setzero_ps, _mm256_storeu_ps, _mm256_storeu_si256, _mm256_sub_ps,
+        __m256, __m256i, _CMP_LT_OQ, _mm256_blendv_ps, _mm256_castps_si256, _mm256_castsi256_ps,
+        _mm256_cmp_ps, _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_max_ps, _mm256_min_ps, _mm256_set1_epi32,
+        _mm256_set1_ps, _mm256_setzero_ps, _mm256_storeu_ps, _mm256_storeu_si256, _mm256_sub_ps,
     };
     const HALF: usize = LANES / 2;
     let inf = _mm256_set1_ps(f32::INFINITY);
@@ -219,7 +219,8 @@ unsafe fn scan_avx2(blocks: &[Block], q: [&Fpfh; QUERIES]) -> [LaneBest; QUERIES
         let mut acc = [[_mm256_setzero_ps(); 2]; QUERIES];
         for (k, bin) in blk.iter().enumerate() {
             // SAFETY: a bin holds LANES = 2 * HALF floats; unaligned loads.
-            let (lo, hi) = unsafe { (_mm256_loadu_ps(bin.as_ptr()), _mm256_loadu_ps(bin.as_ptr().add(HALF))) };
+            let (lo, hi) =
+                unsafe { (_mm256_loadu_ps(bin.as_ptr()), _mm256_loadu_ps(bin.as_ptr().add(HALF))) };
             for (a, query) in acc.iter_mut().zip(&q) {
                 let qk = _mm256_set1_ps(query[k]);
                 let d0 = _mm256_sub_ps(lo, qk);

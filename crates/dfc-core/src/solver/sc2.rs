@@ -186,12 +186,19 @@ unsafe fn compatible_row_avx2(soa: &SoaCorrespondences, i: usize, sigma2: f32, o
             let (dx, dy, dz) = (_mm256_sub_ps(sx, px), _mm256_sub_ps(sy, py), _mm256_sub_ps(sz, pz));
             let (ex, ey, ez) = (_mm256_sub_ps(tx, qx), _mm256_sub_ps(ty, qy), _mm256_sub_ps(tz, qz));
             // a2 = dx * dx + dy * dy + dz * dz, left to right as in the scalar code; b2 alike.
-            let a2 = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)), _mm256_mul_ps(dz, dz));
-            let b2 = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(ex, ex), _mm256_mul_ps(ey, ey)), _mm256_mul_ps(ez, ez));
+            let a2 = _mm256_add_ps(
+                _mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)),
+                _mm256_mul_ps(dz, dz),
+            );
+            let b2 = _mm256_add_ps(
+                _mm256_add_ps(_mm256_mul_ps(ex, ex), _mm256_mul_ps(ey, ey)),
+                _mm256_mul_ps(ez, ez),
+            );
             let s = _mm256_sub_ps(_mm256_add_ps(a2, b2), s2);
             let lhs = _mm256_mul_ps(s, s);
             let rhs = _mm256_mul_ps(_mm256_mul_ps(four, a2), b2);
-            let hit = _mm256_or_ps(_mm256_cmp_ps::<_CMP_LT_OQ>(s, zero), _mm256_cmp_ps::<_CMP_LT_OQ>(lhs, rhs));
+            let hit =
+                _mm256_or_ps(_mm256_cmp_ps::<_CMP_LT_OQ>(s, zero), _mm256_cmp_ps::<_CMP_LT_OQ>(lhs, rhs));
             bits |= u64::from(_mm256_movemask_ps(hit) as u8) << (b * 8);
         }
         *word = bits;
@@ -253,7 +260,67 @@ fn popcount_and_at(level: Level, a: &[u64], b: &[u64]) -> u32 {
         #[allow(unsafe_code)]
         return unsafe { popcount_and_avx512(a, b) };
     }
-    level.vectorised(|| a.iter().zip(b).map(|(x, y)| (x & y).count_ones()).sum())
+    #[cfg(target_arch = "x86_64")]
+    if level >= Level::Avx2 && simd::level() >= Level::Avx2 {
+        // SAFETY: the CPU supports AVX2 (checked just above).
+        #[allow(unsafe_code)]
+        return unsafe { popcount_and_avx2(a, b) };
+    }
+    a.iter().zip(b).map(|(x, y)| (x & y).count_ones()).sum()
+}
+
+/// [`popcount_and`] four words at a time: each byte's count by two nibble lookups (`vpshufb`),
+/// added up bytewise for up to 31 vectors (at most 8 per byte each, so no byte overflows) before
+/// one `vpsadbw` widens them.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,popcnt")]
+#[allow(unsafe_code)]
+unsafe fn popcount_and_avx2(a: &[u64], b: &[u64]) -> u32 {
+    use std::arch::x86_64::{
+        __m256i, _mm_add_epi64, _mm_cvtsi128_si64, _mm_unpackhi_epi64, _mm256_add_epi8, _mm256_add_epi64,
+        _mm256_and_si256, _mm256_extracti128_si256, _mm256_loadu_si256, _mm256_sad_epu8, _mm256_set1_epi8,
+        _mm256_setr_epi8, _mm256_setzero_si256, _mm256_shuffle_epi8, _mm256_srli_epi16,
+    };
+    const FLUSH: usize = 31;
+    let n = a.len().min(b.len());
+    let vectors = n / 4;
+    let low = _mm256_set1_epi8(0x0f);
+    #[rustfmt::skip]
+    let table = _mm256_setr_epi8(
+        0, 1, 1, 2, 1, 2, 2, 3, 1, 2, 2, 3, 2, 3, 3, 4,
+        0, 1, 1, 2, 1, 2, 2, 3, 1, 2, 2, 3, 2, 3, 3, 4,
+    );
+    let zero = _mm256_setzero_si256();
+    let mut total = _mm256_setzero_si256();
+    let mut v = 0;
+    while v < vectors {
+        let end = (v + FLUSH).min(vectors);
+        let mut bytes: __m256i = _mm256_setzero_si256();
+        while v < end {
+            // SAFETY: 4 * v + 4 <= 4 * vectors <= n <= the length of both; unaligned loads.
+            let (x, y) = unsafe {
+                (
+                    _mm256_loadu_si256(a.as_ptr().add(4 * v).cast()),
+                    _mm256_loadu_si256(b.as_ptr().add(4 * v).cast()),
+                )
+            };
+            let w = _mm256_and_si256(x, y);
+            let lo = _mm256_shuffle_epi8(table, _mm256_and_si256(w, low));
+            let hi = _mm256_shuffle_epi8(table, _mm256_and_si256(_mm256_srli_epi16::<4>(w), low));
+            bytes = _mm256_add_epi8(bytes, _mm256_add_epi8(lo, hi));
+            v += 1;
+        }
+        total = _mm256_add_epi64(total, _mm256_sad_epu8(bytes, zero));
+    }
+    let half = _mm_add_epi64(_mm256_extracti128_si256::<0>(total), _mm256_extracti128_si256::<1>(total));
+    let mut sum = _mm_cvtsi128_si64(_mm_add_epi64(half, _mm_unpackhi_epi64(half, half))) as u64;
+    for j in 4 * vectors..n {
+        sum += u64::from((a[j] & b[j]).count_ones());
+    }
+    sum as u32
 }
 
 /// [`popcount_and`] eight words at a time.
@@ -523,9 +590,12 @@ mod tests {
             state = state.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
             state
         };
-        for len in [0usize, 1, 7, 8, 9, 63, 64, 79, 200] {
-            let a: Vec<u64> = (0..len).map(|_| next()).collect();
-            let b: Vec<u64> = (0..len).map(|_| next()).collect();
+        for (len, ones) in
+            [0usize, 1, 7, 8, 9, 63, 64, 79, 200, 1000].into_iter().map(|l| (l, false)).chain([(1000, true)])
+        {
+            // All ones: every byte at its most, across many flushes of the AVX2 byte counts.
+            let a: Vec<u64> = (0..len).map(|_| if ones { u64::MAX } else { next() }).collect();
+            let b: Vec<u64> = (0..len).map(|_| if ones { u64::MAX } else { next() }).collect();
             let want: u32 = a.iter().zip(&b).map(|(x, y)| (x & y).count_ones()).sum();
             assert_eq!(popcount_and(&a, &b), want, "len {len}");
             simd::for_each_level("popcount_and", |level| {
