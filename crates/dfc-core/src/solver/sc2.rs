@@ -367,7 +367,7 @@ fn seed_scores(bits: &BitMatrix, candidates: usize) -> Vec<f32> {
         });
     }
     order.truncate(candidates);
-    let second: Vec<u64> = order.par_iter().map(|&i| bits.second_order_degree(i as usize)).collect();
+    let second = second_order_degrees(bits, &order);
     let offset = n as f32 + 1.0;
     let mut scores: Vec<f32> = degrees.iter().map(|&d| d as f32).collect();
     for (&i, &s) in order.iter().zip(&second) {
@@ -375,6 +375,49 @@ fn seed_scores(bits: &BitMatrix, candidates: usize) -> Vec<f32> {
         scores[i as usize] = offset + s as f32;
     }
     scores
+}
+
+/// [`BitMatrix::second_order_degree`] of every row in `rows`, in that order, with each
+/// intersection of two listed rows counted once (the matrix is symmetric, so
+/// `|N(i) ∩ N(j)|` is both rows' term): about half the popcounts where the listed rows are
+/// neighbours of one another, as the inliers among the seed candidates are. Integer sums, so
+/// the same whatever the split between threads.
+fn second_order_degrees(bits: &BitMatrix, rows: &[u32]) -> Vec<u64> {
+    let m = rows.len();
+    let mut pos = vec![u32::MAX; bits.len()];
+    for (a, &i) in rows.iter().enumerate() {
+        pos[i as usize] = a as u32;
+    }
+    (0..m)
+        .into_par_iter()
+        .fold(
+            || vec![0u64; m],
+            |mut acc, a| {
+                let i = rows[a] as usize;
+                for j in bits.neighbours(i) {
+                    let b = pos[j];
+                    // A listed neighbour earlier in the list counted this pair already.
+                    if b != u32::MAX && (b as usize) < a {
+                        continue;
+                    }
+                    let c = u64::from(bits.common(i, j));
+                    acc[a] += c;
+                    if b != u32::MAX {
+                        acc[b as usize] += c;
+                    }
+                }
+                acc
+            },
+        )
+        .reduce(
+            || vec![0u64; m],
+            |mut x, y| {
+                for (p, q) in x.iter_mut().zip(&y) {
+                    *p += q;
+                }
+                x
+            },
+        )
 }
 
 /// The `k` neighbours of `seed` with the most common neighbours with it (ties to the lower
@@ -581,6 +624,18 @@ mod tests {
             assert_eq!(bits.neighbours(i).count() as u32, bits.degree(i));
         }
         assert!(differ <= 4, "{differ} pairs differ from the soft compatibility's support");
+    }
+
+    #[test]
+    fn second_order_degrees_count_each_pair_once() {
+        let truth = Transform::from_axis_angle([0.3, 1.0, -0.2], 1.1, [0.5, -1.0, 2.0]);
+        let c = synthetic(700, 200, &truth, 0.02, 9);
+        let bits = BitMatrix::new(&SoaCorrespondences::new(&c), 0.1);
+        // Inliers and outliers, unsorted, as the candidates come.
+        let rows: Vec<u32> = (0..700u32).rev().step_by(3).chain([1, 4]).collect();
+        let want: Vec<u64> = rows.iter().map(|&i| bits.second_order_degree(i as usize)).collect();
+        assert_eq!(second_order_degrees(&bits, &rows), want);
+        assert!(want.iter().any(|&d| d > 0));
     }
 
     #[test]
