@@ -5,8 +5,8 @@
 # machine that built them. Cargo calls it as `rustc-remap.sh RUSTC ARGS...`. `trim-paths` does the
 # same in cargo's profiles but is not stable in cargo 1.95. An explicit RUSTC_WRAPPER (sccache, or
 # an empty one to switch this off, e.g. where no POSIX sh exists) takes precedence over the config.
-rustc="$1"
-shift
+# The flags go last: cargo may put another wrapper before rustc (clippy-driver, as
+# `rustc-remap.sh clippy-driver RUSTC ARGS...`), which expects the rustc path right after it.
 root="$(cd "$(dirname "$0")/.." && pwd -P)"
 cargo_home="${CARGO_HOME:-$HOME/.cargo}"
-exec "$rustc" --remap-path-prefix="$cargo_home=/cargo" --remap-path-prefix="$root=." "$@"
+exec "$@" --remap-path-prefix="$cargo_home=/cargo" --remap-path-prefix="$root=."

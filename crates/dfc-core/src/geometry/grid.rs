@@ -140,12 +140,16 @@ impl RadiusGrid {
         }
         // Distance, then index, as one integer: the squared distances that pass the radius test
         // are non-negative (`+0.0` at least), where the bits of an f32 order as its values.
-        let key = |&(id, d2): &(u32, f32)| (u64::from(d2.to_bits()) << 32) | u64::from(id);
-        if out.len() > k {
-            out.select_nth_unstable_by_key(k - 1, key);
-            out.truncate(k);
+        // Sorted as plain integers (the standard library's sorts are fastest on primitives).
+        let mut keys: Vec<u64> =
+            out.iter().map(|&(id, d2)| (u64::from(d2.to_bits()) << 32) | u64::from(id)).collect();
+        if keys.len() > k {
+            keys.select_nth_unstable(k - 1);
+            keys.truncate(k);
         }
-        out.sort_unstable_by_key(key);
+        keys.sort_unstable();
+        out.clear();
+        out.extend(keys.iter().map(|&key| (key as u32, f32::from_bits((key >> 32) as u32))));
     }
 }
 
