@@ -96,7 +96,9 @@ impl RadiusGrid {
     /// the grid: a query outside it scans the border cells, a superset of its neighbours' cells.
     fn cell_coords(&self, p: &Point) -> [usize; 3] {
         std::array::from_fn(|k| {
-            let c = ((f64::from(p[k]) - self.origin[k]) * self.inv_cell).floor();
+            // Truncation, not `floor` (a library call on baseline x86-64): the same from 0 up, and
+            // below 0 both come to cell 0 after the clamp.
+            let c = (f64::from(p[k]) - self.origin[k]) * self.inv_cell;
             // `as` saturates (NaN to 0), then the clamp.
             (c as i64).clamp(0, self.dims[k] as i64 - 1) as usize
         })

@@ -25,7 +25,12 @@ fn voxel_keys(points: &[Point], voxel_size_m: f64) -> Result<Vec<(u64, u32)>> {
         )));
     }
     let lo = lo.map(f64::from);
-    let cell = |p: &Point, k: usize| ((f64::from(p[k]) - lo[k]) * inv).floor().max(0.0) as u64;
+    // `floor(x).max(0) as u64` without `floor` (a library call on baseline x86-64): truncation
+    // is the floor from 0 up, and everything below 0 (NaN too) is cell 0.
+    let cell = |p: &Point, k: usize| {
+        let x = (f64::from(p[k]) - lo[k]) * inv;
+        if x >= 0.0 { x as u64 } else { 0 }
+    };
     // Every cell coordinate lies in `0..=span` (the maximum's is `span`, by the same operations),
     // so the mixed-radix key `(x * ny + y) * nz + z` orders voxels as the 21-bit fields do.
     let n = span.map(|s| s as u64 + 1);
