@@ -146,10 +146,9 @@ fn pair_bins_lanes(
     n1: [f64; 3],
     q: &[[f64; LANES]; 3],
     n2: &[[f64; LANES]; 3],
-) -> ([[u8; 3]; LANES], [bool; LANES], [bool; LANES]) {
+) -> ([[u8; 3]; LANES], [bool; LANES]) {
     let mut bins = [[0u8; 3]; LANES];
     let mut exact = [false; LANES];
-    let mut symmetric = [false; LANES];
     for l in 0..LANES {
         let m = [n2[0][l], n2[1][l], n2[2][l]];
         let d = [q[0][l] - p[0], q[1][l] - p[1], q[2][l] - p[2]];
@@ -157,12 +156,6 @@ fn pair_bins_lanes(
         let angle1 = dot(n1, d) / len;
         let angle2 = dot(m, d) / len;
         let swap = angle1.abs() < angle2.abs() && angle2.abs() <= 1.0;
-        // The pair seen from the other end has angles (-angle2, -angle1): it takes the other
-        // branch, with the same frame, unless the two are equal in size or one exceeds 1 (false
-        // for a `NaN`).
-        symmetric[l] = (angle1.abs() < angle2.abs() || angle2.abs() < angle1.abs())
-            && angle1.abs() <= 1.0
-            && angle2.abs() <= 1.0;
         let a = if swap { m } else { n1 };
         let b = if swap { n1 } else { m };
         let d = if swap { d.map(|x| -x) } else { d };
@@ -180,22 +173,19 @@ fn pair_bins_lanes(
         exact[l] = len == 0.0 || vn == 0.0 || !off_edge;
         bins[l] = t.map(|x| bin(x) as u8);
     }
-    (bins, exact, symmetric)
+    (bins, exact)
 }
 
-/// The bins of the pairs `(i, j)` for `j` in `others`, [`LANES`] at a time: `sink(position in
-/// others, bins, symmetric)`, where `symmetric` says that the pair `(j, i)` has the same bins (see
-/// [`pair_bins_lanes`]).
+/// SPFH of point `i` over `others` (its neighbours, itself excluded).
 #[inline(always)]
-fn for_each_pair_bins(
-    points: &[Point],
-    normals: &[Point],
-    i: usize,
-    others: &[(u32, f32)],
-    mut sink: impl FnMut(usize, [usize; 3], bool),
-) {
+fn spfh_point(points: &[Point], normals: &[Point], i: usize, others: &[(u32, f32)]) -> [f64; FPFH_DIM] {
+    let mut h = [0.0f64; FPFH_DIM];
+    if others.is_empty() {
+        return h;
+    }
     let (p, n1) = (v3(points[i]), v3(normals[i]));
-    for (c, chunk) in others.chunks(LANES).enumerate() {
+    let mut counts = [0u32; FPFH_DIM];
+    for chunk in others.chunks(LANES) {
         // A short chunk leaves zeros in its last lanes, whose answers are not read.
         let mut q = [[0.0f64; LANES]; 3];
         let mut m = [[0.0f64; LANES]; 3];
@@ -206,7 +196,7 @@ fn for_each_pair_bins(
                 m[c][l] = f64::from(b[c]);
             }
         }
-        let (bins, exact, symmetric) = pair_bins_lanes(p, n1, &q, &m);
+        let (bins, exact) = pair_bins_lanes(p, n1, &q, &m);
         for (l, &(j, _)) in chunk.iter().enumerate() {
             let b = if exact[l] {
                 let j = j as usize;
@@ -214,141 +204,19 @@ fn for_each_pair_bins(
             } else {
                 bins[l].map(usize::from)
             };
-            sink(c * LANES + l, b, symmetric[l]);
+            counts[b[0]] += 1;
+            counts[BINS + b[1]] += 1;
+            counts[2 * BINS + b[2]] += 1;
         }
     }
-}
-
-/// Adds one pair's bins to a histogram of counts.
-#[inline(always)]
-fn count(counts: &mut [u32; FPFH_DIM], b: [usize; 3]) {
-    counts[b[0]] += 1;
-    counts[BINS + b[1]] += 1;
-    counts[2 * BINS + b[2]] += 1;
-}
-
-/// The SPFH of a point from its bin counts over `pairs` neighbours: the definition adds the
-/// increment once per pair, so every bin adds it as often as it was counted.
-#[inline(always)]
-fn spfh_from_counts(counts: &[u32; FPFH_DIM], pairs: usize) -> [f64; FPFH_DIM] {
-    let mut h = [0.0f64; FPFH_DIM];
-    if pairs == 0 {
-        return h;
-    }
-    let incr = 100.0 / pairs as f64;
-    for (hk, &c) in h.iter_mut().zip(counts) {
+    // The definition adds the increment once per pair: the same additions, in any order.
+    let incr = 100.0 / others.len() as f64;
+    for (hk, &c) in h.iter_mut().zip(&counts) {
         for _ in 0..c {
             *hk += incr;
         }
     }
     h
-}
-
-/// SPFH of point `i` over `others` (its neighbours, itself excluded).
-#[inline(always)]
-fn spfh_point(points: &[Point], normals: &[Point], i: usize, others: &[(u32, f32)]) -> [f64; FPFH_DIM] {
-    let mut counts = [0u32; FPFH_DIM];
-    for_each_pair_bins(points, normals, i, others, |_, b, _| count(&mut counts, b));
-    spfh_from_counts(&counts, others.len())
-}
-
-/// A neighbour's sort key: squared distance, then index, as one integer (the order of
-/// [`crate::geometry::RadiusGrid`]'s neighbourhoods).
-#[inline(always)]
-fn neighbor_key(id: u32, d2: f32) -> u64 {
-    (u64::from(d2.to_bits()) << 32) | u64::from(id)
-}
-
-/// For every neighbourhood, the largest key a point within the radius may have to be in it:
-/// its last key where it is full (it holds the `max_neighbors` smallest keys), else `u64::MAX`
-/// (every point within the radius is in it).
-fn admission_keys(neighborhoods: &[Vec<(u32, f32)>], max_neighbors: usize) -> Vec<u64> {
-    neighborhoods
-        .iter()
-        .map(|nb| match nb.last() {
-            Some(&(last, d2)) if nb.len() >= max_neighbors => neighbor_key(last, d2),
-            _ => u64::MAX,
-        })
-        .collect()
-}
-
-/// The bin counts of point `i`'s pairs, and of the pairs `(j, i)` of its neighbours `j > i`
-/// that have `i` as a neighbour too, added to `counts`: each such pair is computed once, at its
-/// lower end, and added to both ends' counts (the other end's bins computed by the definition
-/// where the pair is not symmetric). Pairs at distance 0 are left to each end.
-#[inline(always)]
-fn spfh_counts_shared(
-    points: &[Point],
-    normals: &[Point],
-    neighborhoods: &[Vec<(u32, f32)>],
-    admission: &[u64],
-    i: usize,
-    owned: &mut (Vec<(u32, f32)>, Vec<bool>),
-    counts: &mut [[u32; FPFH_DIM]],
-) {
-    let nb = &neighborhoods[i];
-    let others = if nb.len() > 1 { &nb[1..] } else { &[] };
-    let (pairs, both_ends) = owned;
-    pairs.clear();
-    both_ends.clear();
-    for &(j, d2) in others {
-        // `i` is within the radius of `j` (the distance is symmetric), so it is in `j`'s
-        // neighbourhood when its key is admitted there.
-        let both = d2 > 0.0 && neighbor_key(i as u32, d2) <= admission[j as usize];
-        if both && (j as usize) < i {
-            continue; // counted at j, for both ends
-        }
-        pairs.push((j, d2));
-        both_ends.push(both);
-    }
-    for_each_pair_bins(points, normals, i, pairs, |pos, b, symmetric| {
-        count(&mut counts[i], b);
-        if both_ends[pos] {
-            let j = pairs[pos].0;
-            let j = j as usize;
-            let bj = if symmetric {
-                b
-            } else {
-                pair_bins(v3(points[j]), v3(normals[j]), v3(points[i]), v3(normals[i]))
-            };
-            count(&mut counts[j], bj);
-        }
-    });
-}
-
-/// [`spfh_counts_shared`] compiled for AVX2 and FMA where `level` and the CPU allow.
-#[allow(clippy::too_many_arguments)]
-fn spfh_counts_shared_at(
-    level: crate::simd::Level,
-    points: &[Point],
-    normals: &[Point],
-    neighborhoods: &[Vec<(u32, f32)>],
-    admission: &[u64],
-    i: usize,
-    owned: &mut (Vec<(u32, f32)>, Vec<bool>),
-    counts: &mut [[u32; FPFH_DIM]],
-) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx2,fma")]
-        fn avx2(
-            points: &[Point],
-            normals: &[Point],
-            neighborhoods: &[Vec<(u32, f32)>],
-            admission: &[u64],
-            i: usize,
-            owned: &mut (Vec<(u32, f32)>, Vec<bool>),
-            counts: &mut [[u32; FPFH_DIM]],
-        ) {
-            spfh_counts_shared(points, normals, neighborhoods, admission, i, owned, counts);
-        }
-        if level >= crate::simd::Level::Avx2 && crate::simd::level() >= crate::simd::Level::Avx2 {
-            // SAFETY: as in `spfh_at`.
-            #[allow(unsafe_code)]
-            return unsafe { avx2(points, normals, neighborhoods, admission, i, owned, counts) };
-        }
-    }
-    spfh_counts_shared(points, normals, neighborhoods, admission, i, owned, counts);
 }
 
 /// [`spfh_point`] compiled for AVX2 and FMA where `level` and the CPU allow (the same IEEE
@@ -516,56 +384,13 @@ fn compute_fpfh_at(
             scratch.clone()
         })
         .collect();
-    let spfh: Vec<[f64; FPFH_DIM]> = if search.sorted_by_key() {
-        // Each pair of mutual neighbours computed once (`spfh_counts_shared`): integer counts
-        // per thread, summed, so the same whatever the split.
-        let admission = admission_keys(&neighborhoods, max_neighbors);
-        let threads = rayon::current_num_threads().max(1);
-        let counts = (0..n)
-            .into_par_iter()
-            .with_min_len(n.div_ceil(2 * threads).max(1))
-            .fold(
-                || (vec![[0u32; FPFH_DIM]; n], (Vec::new(), Vec::new())),
-                |(mut counts, mut owned), i| {
-                    spfh_counts_shared_at(
-                        level,
-                        points,
-                        normals,
-                        &neighborhoods,
-                        &admission,
-                        i,
-                        &mut owned,
-                        &mut counts,
-                    );
-                    (counts, owned)
-                },
-            )
-            .map(|(counts, _)| counts)
-            .reduce(
-                || vec![[0u32; FPFH_DIM]; n],
-                |mut a, b| {
-                    for (x, y) in a.iter_mut().zip(&b) {
-                        for (p, q) in x.iter_mut().zip(y) {
-                            *p += q;
-                        }
-                    }
-                    a
-                },
-            );
-        counts
-            .par_iter()
-            .zip(&neighborhoods)
-            .map(|(c, nb)| spfh_from_counts(c, nb.len().saturating_sub(1)))
-            .collect()
-    } else {
-        (0..n)
-            .into_par_iter()
-            .map(|i| {
-                let nb = &neighborhoods[i];
-                spfh_at(level, points, normals, i, if nb.len() > 1 { &nb[1..] } else { &[] })
-            })
-            .collect()
-    };
+    let spfh: Vec<[f64; FPFH_DIM]> = (0..n)
+        .into_par_iter()
+        .map(|i| {
+            let nb = &neighborhoods[i];
+            spfh_at(level, points, normals, i, if nb.len() > 1 { &nb[1..] } else { &[] })
+        })
+        .collect();
     let mut out = vec![[0.0f32; FPFH_DIM]; n];
     out.par_chunks_mut(GROUP).enumerate().for_each(|(c, group)| {
         fpfh_group_at(level, points, &spfh, &neighborhoods, c * GROUP, group);
@@ -762,7 +587,7 @@ mod tests {
         let idx = PointIndex::new(pts).unwrap();
         let nrm = estimate_normals(pts, &idx, 0.1, 30, NormalOrientation::TowardsCentroid);
         let search = crate::geometry::index::RadiusSearch::new(pts, &idx, 0.25);
-        let (mut pairs, mut sent, mut moved, mut symmetric_pairs) = (0usize, 0usize, 0usize, 0usize);
+        let (mut pairs, mut sent, mut moved) = (0usize, 0usize, 0usize);
         let mut nb = Vec::new();
         for i in 0..pts.len() {
             search.knn_within(&pts[i], 100, &mut nb);
@@ -776,17 +601,11 @@ mod tests {
                         m[c][l] = f64::from(nrm[j as usize][c]);
                     }
                 }
-                let (bins, exact, symmetric) = pair_bins_lanes(p, n1, &q, &m);
+                let (bins, exact) = pair_bins_lanes(p, n1, &q, &m);
                 for (l, &(j, _)) in chunk.iter().enumerate() {
                     let want = pair_bins(p, n1, v3(pts[j as usize]), v3(nrm[j as usize]));
                     let got = bins[l].map(usize::from);
                     pairs += 1;
-                    // The pair from the other end, as the definition bins it.
-                    let back = pair_bins(v3(pts[j as usize]), v3(nrm[j as usize]), p, n1);
-                    if symmetric[l] {
-                        symmetric_pairs += 1;
-                        assert_eq!(back, want, "pair {j}-{i} against {i}-{j}");
-                    }
                     if exact[l] {
                         sent += 1;
                         moved += usize::from(got != want);
@@ -799,7 +618,6 @@ mod tests {
         println!("{pairs} pairs, {sent} sent to atan2, {moved} of them binned differently by the polynomial");
         assert!(pairs > 100_000);
         assert!(sent * 100 < pairs, "{sent} of {pairs} pairs sent to atan2");
-        assert!(symmetric_pairs * 100 > pairs * 99, "{symmetric_pairs} of {pairs} pairs symmetric");
     }
 
     #[test]

@@ -95,12 +95,6 @@ impl<'a> RadiusSearch<'a> {
         }
     }
 
-    /// Whether every neighbourhood comes sorted by squared distance and then index (the grid's
-    /// order; the tree's ties come in its own order).
-    pub(crate) fn sorted_by_key(&self) -> bool {
-        matches!(self, Self::Grid(_))
-    }
-
     /// As [`PointIndex::knn_within`] at the searcher's radius.
     pub(crate) fn knn_within(&self, q: &Point, k: usize, out: &mut Vec<(u32, f32)>) {
         match self {
