@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use dfc_core::config::Method;
-use dfc_core::features::compute_fpfh;
+use dfc_core::features::{Fpfh, compute_fpfh};
 use dfc_core::geometry::PointIndex;
 use dfc_core::geometry::{estimate_normals, voxel_down};
 use dfc_core::matching::match_features;
@@ -60,6 +60,28 @@ fn stages(c: &mut Criterion) {
     let opts = dfc_core::config::MatchingConfig::default().options(0);
     g.bench_function("matching_5000", |b| {
         b.iter(|| match_features(&s.points, &sf, &t.points, &tf, &opts).unwrap());
+    });
+    // The sizes exactly: 5000 queries against 5000 descriptors, the demo pair's
+    // descriptors with each side topped up from the other's.
+    let five =
+        |a: &[[f32; 3]], b: &[[f32; 3]]| -> Vec<[f32; 3]> { a.iter().chain(b).take(5000).copied().collect() };
+    let five_f = |a: &[Fpfh], b: &[Fpfh]| -> Vec<Fpfh> { a.iter().chain(b).take(5000).copied().collect() };
+    let (qp, qf) = (five(&s.points, &t.points), five_f(&sf, &tf));
+    let (dp, df) = (five(&t.points, &s.points), five_f(&tf, &sf));
+    g.bench_function("matching_5000x5000", |b| {
+        b.iter(|| match_features(&qp, &qf, &dp, &df, &opts).unwrap());
+    });
+    // FPFH of 5000 points: the demo source at the voxel that leaves a little over 5000 (the
+    // radii in voxels, as the pipeline sets them), its first 5000.
+    let v5 = voxel * (s.len() as f64 / 5000.0).sqrt() * 0.98;
+    let mut p5 = voxel_down(&source, v5).unwrap().points;
+    assert!(p5.len() >= 5000, "{} points at {v5} m", p5.len());
+    p5.truncate(5000);
+    let i5 = PointIndex::new(&p5).unwrap();
+    let n5 =
+        estimate_normals(&p5, &i5, f.normal_radius_voxels * v5, f.normal_max_neighbors, f.normal_orientation);
+    g.bench_function("fpfh_5000", |b| {
+        b.iter(|| compute_fpfh(&p5, &n5, &i5, f.fpfh_radius_voxels * v5, f.fpfh_max_neighbors));
     });
     let corr = match_features(&s.points, &sf, &t.points, &tf, &opts).unwrap();
 
