@@ -91,6 +91,14 @@ impl Level {
         [Level::Baseline, Level::Avx2, Level::Avx512].into_iter().filter(|&l| l <= level()).collect()
     }
 
+    /// Whether the AVX2 kernels run at this level: it asks for at least AVX2 and the CPU has
+    /// AVX2, FMA and POPCNT (so a `true` is the safety condition of calling a function compiled
+    /// with `avx2`, `fma` or `popcnt` enabled).
+    #[must_use]
+    pub fn avx2(self) -> bool {
+        self >= Level::Avx2 && level() >= Level::Avx2
+    }
+
     /// Whether the explicit AVX-512F kernels run at this level: it asks for them and the CPU has
     /// them (so a `true` is the safety condition of calling an `avx512f` function).
     #[must_use]
@@ -118,9 +126,8 @@ impl Level {
             fn avx2<T>(f: impl FnOnce() -> T) -> T {
                 f()
             }
-            if self >= Level::Avx2 && level() >= Level::Avx2 {
-                // SAFETY: the CPU supports AVX2, FMA and POPCNT: `level()` is at least `Avx2`
-                // only when all three were detected.
+            if self.avx2() {
+                // SAFETY: the CPU supports AVX2, FMA and POPCNT (`Level::avx2`).
                 #[allow(unsafe_code)]
                 return unsafe { avx2(f) };
             }

@@ -234,7 +234,7 @@ fn spfh_at(
         fn avx2(points: &[Point], normals: &[Point], i: usize, others: &[(u32, f32)]) -> [f64; FPFH_DIM] {
             spfh_point(points, normals, i, others)
         }
-        if level >= crate::simd::Level::Avx2 && crate::simd::level() >= crate::simd::Level::Avx2 {
+        if level.avx2() {
             // SAFETY: the CPU has AVX2 and FMA: `simd::level()` is at least `Avx2` only when
             // both were detected.
             #[allow(unsafe_code)]
@@ -329,7 +329,7 @@ fn fpfh_group_at(
         ) {
             fpfh_group(points, spfh, neighborhoods, first, out);
         }
-        if level >= crate::simd::Level::Avx2 && crate::simd::level() >= crate::simd::Level::Avx2 {
+        if level.avx2() {
             // SAFETY: as in `spfh_at`.
             #[allow(unsafe_code)]
             return unsafe { avx2(points, spfh, neighborhoods, first, out) };

@@ -15,6 +15,11 @@ use crate::cloud::Point;
 
 /// The most cells a grid may have, and the most per point (beyond either, the k-d tree).
 const MAX_CELLS: usize = 1 << 24;
+
+thread_local! {
+    /// The sort keys of [`RadiusGrid::knn_within`]'s candidates, one buffer per thread.
+    static KEYS: std::cell::RefCell<Vec<u64>> = const { std::cell::RefCell::new(Vec::new()) };
+}
 const MAX_CELLS_PER_POINT: usize = 64;
 
 /// Points sorted into cells of one fixed radius.
@@ -142,16 +147,19 @@ impl RadiusGrid {
         }
         // Distance, then index, as one integer: the squared distances that pass the radius test
         // are non-negative (`+0.0` at least), where the bits of an f32 order as its values.
-        // Sorted as plain integers (the standard library's sorts are fastest on primitives).
-        let mut keys: Vec<u64> =
-            out.iter().map(|&(id, d2)| (u64::from(d2.to_bits()) << 32) | u64::from(id)).collect();
-        if keys.len() > k {
-            keys.select_nth_unstable(k - 1);
-            keys.truncate(k);
-        }
-        keys.sort_unstable();
-        out.clear();
-        out.extend(keys.iter().map(|&key| (key as u32, f32::from_bits((key >> 32) as u32))));
+        // Sorted as plain integers (the standard library's sorts are fastest on primitives), in
+        // a buffer each thread keeps: no allocation per query.
+        KEYS.with_borrow_mut(|keys| {
+            keys.clear();
+            keys.extend(out.iter().map(|&(id, d2)| (u64::from(d2.to_bits()) << 32) | u64::from(id)));
+            if keys.len() > k {
+                keys.select_nth_unstable(k - 1);
+                keys.truncate(k);
+            }
+            keys.sort_unstable();
+            out.clear();
+            out.extend(keys.iter().map(|&key| (key as u32, f32::from_bits((key >> 32) as u32))));
+        });
     }
 }
 

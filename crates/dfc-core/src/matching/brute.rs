@@ -134,7 +134,7 @@ impl DescriptorBlocks {
                 #[allow(unsafe_code)]
                 blocks.scan_task_with(task, |b, q| unsafe { scan_avx2(b, q) })
             }
-            if level >= crate::simd::Level::Avx2 && crate::simd::level() >= crate::simd::Level::Avx2 {
+            if level.avx2() {
                 // SAFETY: the CPU has AVX2 and FMA: `simd::level()` is at least `Avx2` only when
                 // both were detected.
                 #[allow(unsafe_code)]

@@ -151,12 +151,12 @@ impl BitMatrix {
 /// bits, where the CPU has AVX2 (the same IEEE operations in the same order, so the same bits).
 fn compatible_row_at(level: Level, soa: &SoaCorrespondences, i: usize, sigma2: f32, out: &mut [u64]) {
     #[cfg(target_arch = "x86_64")]
-    if level >= Level::Avx2 && simd::level() >= Level::Avx2 {
-        // SAFETY: the CPU supports AVX2 (checked just above).
+    if level.avx2() {
+        // SAFETY: the CPU supports AVX2 (`Level::avx2`).
         #[allow(unsafe_code)]
         return unsafe { compatible_row_avx2(soa, i, sigma2, out) };
     }
-    compatible_row(soa, i, sigma2, out);
+    compatible_row(soa, i, sigma2, out, 0);
 }
 
 /// [`compatible_row`] with AVX2 intrinsics.
@@ -204,18 +204,14 @@ unsafe fn compatible_row_avx2(soa: &SoaCorrespondences, i: usize, sigma2: f32, o
         *word = bits;
     }
     if full < out.len() {
-        compatible_words(soa, i, sigma2, out, full);
+        compatible_row(soa, i, sigma2, out, full);
     }
 }
 
-/// Sets bit `j` of `out` for every correspondence `j` compatible with `i` (see [`BitMatrix::new`]).
-fn compatible_row(soa: &SoaCorrespondences, i: usize, sigma2: f32, out: &mut [u64]) {
-    compatible_words(soa, i, sigma2, out, 0);
-}
-
-/// [`compatible_row`] from word `first` on.
+/// Sets bit `j` of `out` for every correspondence `j` compatible with `i` (see
+/// [`BitMatrix::new`]), in the words from `first` on.
 #[inline(always)]
-fn compatible_words(soa: &SoaCorrespondences, i: usize, sigma2: f32, out: &mut [u64], first: usize) {
+fn compatible_row(soa: &SoaCorrespondences, i: usize, sigma2: f32, out: &mut [u64], first: usize) {
     let (px, py, pz) = (soa.sx[i], soa.sy[i], soa.sz[i]);
     let (qx, qy, qz) = (soa.tx[i], soa.ty[i], soa.tz[i]);
     let n = soa.len();
@@ -261,8 +257,8 @@ fn popcount_and_at(level: Level, a: &[u64], b: &[u64]) -> u32 {
         return unsafe { popcount_and_avx512(a, b) };
     }
     #[cfg(target_arch = "x86_64")]
-    if level >= Level::Avx2 && simd::level() >= Level::Avx2 {
-        // SAFETY: the CPU supports AVX2 (checked just above).
+    if level.avx2() {
+        // SAFETY: the CPU supports AVX2 (`Level::avx2`).
         #[allow(unsafe_code)]
         return unsafe { popcount_and_avx2(a, b) };
     }
