@@ -118,20 +118,20 @@ impl PointCloud {
         if self.points.is_empty() {
             return Err(Error::InvalidInput(format!("point cloud has no points: {what}")));
         }
-        if let Some(i) = self.points.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
+        let ((lo, hi), finite) = bounds_of(&self.points);
+        if !finite {
+            let i = self.points.iter().position(|p| !p.iter().all(|c| c.is_finite())).unwrap_or(0);
             return Err(Error::InvalidInput(format!(
                 "point {i} has a non-finite coordinate {:?} (NaN or infinite): {what}",
                 self.points[i]
             )));
         }
-        if let Some((lo, hi)) = self.bounds() {
-            let extent = [0, 1, 2].map(|k| f64::from(hi[k]) - f64::from(lo[k]));
-            if extent.iter().any(|&e| e > MAX_EXTENT_M) {
-                return Err(Error::InvalidInput(format!(
-                    "the cloud's extent is too large: it spans {:.3e} x {:.3e} x {:.3e} m, more than {MAX_EXTENT_M:.0e} m along an axis (a corrupt file, or coordinates not in metres): {what}",
-                    extent[0], extent[1], extent[2]
-                )));
-            }
+        let extent = [0, 1, 2].map(|k| f64::from(hi[k]) - f64::from(lo[k]));
+        if extent.iter().any(|&e| e > MAX_EXTENT_M) {
+            return Err(Error::InvalidInput(format!(
+                "the cloud's extent is too large: it spans {:.3e} x {:.3e} x {:.3e} m, more than {MAX_EXTENT_M:.0e} m along an axis (a corrupt file, or coordinates not in metres): {what}",
+                extent[0], extent[1], extent[2]
+            )));
         }
         if let Some(n) = &self.normals
             && n.len() != self.points.len()
@@ -157,17 +157,41 @@ impl PointCloud {
     /// Axis-aligned bounding box `(min, max)`; `None` for an empty cloud.
     #[must_use]
     pub fn bounds(&self) -> Option<(Point, Point)> {
-        let first = *self.points.first()?;
-        let mut lo = first;
-        let mut hi = first;
-        for p in &self.points {
-            for k in 0..3 {
-                lo[k] = lo[k].min(p[k]);
-                hi[k] = hi[k].max(p[k]);
-            }
-        }
-        Some((lo, hi))
+        (!self.points.is_empty()).then(|| bounds_of(&self.points).0)
     }
+}
+
+/// The bounding box `(min, max)` of `points` (NaN coordinates ignored; infinite and inverted for
+/// none) and whether every coordinate is finite, in one pass.
+///
+/// Four points (twelve lanes) at a time, so that the compiler keeps the box in vector registers;
+/// a lane's minimum and maximum are those of [`f32::min`] and [`f32::max`] (a NaN never wins).
+#[must_use]
+pub(crate) fn bounds_of(points: &[Point]) -> ((Point, Point), bool) {
+    let flat = points.as_flattened();
+    let mut lo = [f32::INFINITY; 12];
+    let mut hi = [f32::NEG_INFINITY; 12];
+    let mut finite = [true; 12];
+    let mut chunks = flat.chunks_exact(12);
+    for c in &mut chunks {
+        for j in 0..12 {
+            let x = c[j];
+            lo[j] = if x < lo[j] { x } else { lo[j] };
+            hi[j] = if x > hi[j] { x } else { hi[j] };
+            finite[j] &= x.is_finite();
+        }
+    }
+    for (j, &x) in chunks.remainder().iter().enumerate() {
+        lo[j] = if x < lo[j] { x } else { lo[j] };
+        hi[j] = if x > hi[j] { x } else { hi[j] };
+        finite[j] &= x.is_finite();
+    }
+    let mut b = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+    for j in 0..12 {
+        b.0[j % 3] = b.0[j % 3].min(lo[j]);
+        b.1[j % 3] = b.1[j % 3].max(hi[j]);
+    }
+    (b, finite.iter().all(|&f| f))
 }
 
 /// Putative correspondences: `source[i]` is believed to match `target[i]`.

@@ -3,13 +3,12 @@
 //! Output order is deterministic: voxels sorted by their integer (x, y, z) key, lexicographically.
 //! Normals, when present, are averaged per voxel and renormalised.
 
-use rayon::prelude::*;
-
 use crate::cloud::{Point, PointCloud};
 use crate::error::{Error, Result};
 
-/// The integer key of a voxel, packed so that packed order equals (x, y, z) lexicographic order.
-fn voxel_keys(points: &[Point], voxel_size_m: f64) -> Result<Vec<(u64, u32)>> {
+/// The integer key of a point's voxel: its cell coordinates from the cloud's minimum corner in
+/// 21-bit fields, so that key order is (x, y, z) lexicographic order.
+fn voxel_key_of(points: &[Point], voxel_size_m: f64) -> Result<impl Fn(&Point) -> u64> {
     let (lo, hi) = bounds(points);
     let inv = 1.0 / voxel_size_m;
     let mut span = [0i64; 3];
@@ -26,81 +25,96 @@ fn voxel_keys(points: &[Point], voxel_size_m: f64) -> Result<Vec<(u64, u32)>> {
     }
     let lo = lo.map(f64::from);
     // `floor(x).max(0) as u64` without `floor` (a library call on baseline x86-64): truncation
-    // is the floor from 0 up, and everything below 0 (NaN too) is cell 0.
-    let cell = |p: &Point, k: usize| {
-        let x = (f64::from(p[k]) - lo[k]) * inv;
-        if x >= 0.0 { x as u64 } else { 0 }
-    };
-    // Every cell coordinate lies in `0..=span` (the maximum's is `span`, by the same operations),
-    // so the mixed-radix key `(x * ny + y) * nz + z` orders voxels as the 21-bit fields do.
-    let n = span.map(|s| s as u64 + 1);
-    if let Some(cells) = n[0].checked_mul(n[1]).and_then(|c| c.checked_mul(n[2])).filter(|&c| c <= 1 << 32) {
-        let keys: Vec<(u32, u32)> = points
-            .par_iter()
-            .enumerate()
-            .map(|(i, p)| {
-                let key = (cell(p, 0).min(n[0] - 1) * n[1] + cell(p, 1).min(n[1] - 1)) * n[2]
-                    + cell(p, 2).min(n[2] - 1);
-                (key as u32, i as u32)
-            })
-            .collect();
-        let bits = 64 - (cells - 1).leading_zeros();
-        return Ok(radix_sort_by_key(keys, bits).into_iter().map(|(k, i)| (u64::from(k), i)).collect());
-    }
-    let mut keys: Vec<(u64, u32)> = points
-        .par_iter()
-        .enumerate()
-        .map(|(i, p)| {
-            let mut key = 0u64;
-            for k in 0..3 {
-                key = (key << 21) | cell(p, k).min((1 << 21) - 1);
-            }
-            (key, i as u32)
-        })
-        .collect();
-    keys.par_sort_unstable();
-    Ok(keys)
+    // is the floor from 0 up, and everything below 0 (NaN too) is cell 0. Every cell coordinate
+    // lies in `0..=span` (the maximum's is `span`, by the same operations), below 2^21.
+    Ok(move |p: &Point| {
+        let mut key = 0u64;
+        for k in 0..3 {
+            let x = (f64::from(p[k]) - lo[k]) * inv;
+            key = (key << 21) | if x >= 0.0 { (x as u64).min((1 << 21) - 1) } else { 0 };
+        }
+        key
+    })
 }
 
-/// Sorts `(key, index)` pairs by keys below `1 << bits`, stably (least significant digit first):
-/// pairs in index order come out in `(key, index)` order, as a comparison sort of the pairs
-/// would give them, in a few linear passes.
-fn radix_sort_by_key(mut v: Vec<(u32, u32)>, bits: u32) -> Vec<(u32, u32)> {
-    const DIGIT: u32 = 11;
-    const MASK: u32 = (1 << DIGIT) - 1;
-    let mut out = vec![(0, 0); v.len()];
-    let mut shift = 0;
-    while shift < bits {
-        let mut start = vec![0usize; 1 << DIGIT];
-        for &(k, _) in &v {
-            start[((k >> shift) & MASK) as usize] += 1;
-        }
-        let mut sum = 0;
-        for s in &mut start {
-            (*s, sum) = (sum, sum + *s);
-        }
-        for &e in &v {
-            let d = ((e.0 >> shift) & MASK) as usize;
-            out[start[d]] = e;
-            start[d] += 1;
-        }
-        std::mem::swap(&mut v, &mut out);
-        shift += DIGIT;
+/// The occupied voxels of a cloud, numbered in the order their first point comes: an open
+/// addressing hash table from voxel key to voxel number.
+///
+/// Points are added in index order, one pass, so each voxel's sums add its points in index order
+/// (the order a stable sort by key would give them) and touch a few kilobytes per thousand
+/// voxels instead of sorting the whole cloud.
+struct VoxelTable {
+    /// Voxel number + 1 per slot, 0 for empty; a power-of-two length, at most half full.
+    slots: Vec<u32>,
+    /// The key of each voxel, by number.
+    keys: Vec<u64>,
+    /// The last key looked up and its voxel: consecutive points of a scan share voxels.
+    last: Option<(u64, usize)>,
+}
+
+impl VoxelTable {
+    fn with_capacity(points: usize) -> Self {
+        let slots = (points / 16).max(64).next_power_of_two();
+        Self { slots: vec![0; slots], keys: Vec::with_capacity(slots / 2), last: None }
     }
-    v
+
+    fn slot_of(&self, key: u64) -> usize {
+        // Fibonacci hashing: the top bits of the key times 2^64 / phi.
+        let bits = self.slots.len().trailing_zeros();
+        (key.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> (64 - bits)) as usize
+    }
+
+    /// The number of `key`'s voxel, and whether it is new.
+    fn voxel(&mut self, key: u64) -> (usize, bool) {
+        if let Some((k, v)) = self.last
+            && k == key
+        {
+            return (v, false);
+        }
+        let mask = self.slots.len() - 1;
+        let mut s = self.slot_of(key);
+        let (v, new) = loop {
+            match self.slots[s] {
+                0 => {
+                    let v = self.keys.len();
+                    self.keys.push(key);
+                    self.slots[s] = v as u32 + 1;
+                    break (v, true);
+                }
+                e if self.keys[e as usize - 1] == key => break (e as usize - 1, false),
+                _ => s = (s + 1) & mask,
+            }
+        };
+        if 2 * self.keys.len() > self.slots.len() {
+            self.grow();
+        }
+        self.last = Some((key, v));
+        (v, new)
+    }
+
+    fn grow(&mut self) {
+        self.slots = vec![0; 2 * self.slots.len()];
+        let mask = self.slots.len() - 1;
+        for (v, &key) in self.keys.iter().enumerate() {
+            let mut s = self.slot_of(key);
+            while self.slots[s] != 0 {
+                s = (s + 1) & mask;
+            }
+            self.slots[s] = v as u32 + 1;
+        }
+    }
+
+    /// Voxel numbers in key order.
+    fn sorted(&self) -> Vec<u32> {
+        let mut order: Vec<u32> = (0..self.keys.len() as u32).collect();
+        order.sort_unstable_by_key(|&v| self.keys[v as usize]);
+        order
+    }
 }
 
 /// The bounding box `(min, max)` of `points` (infinite, inverted, for none).
 pub(crate) fn bounds(points: &[Point]) -> (Point, Point) {
-    let mut lo = [f32::INFINITY; 3];
-    let mut hi = [f32::NEG_INFINITY; 3];
-    for p in points {
-        for k in 0..3 {
-            lo[k] = lo[k].min(p[k]);
-            hi[k] = hi[k].max(p[k]);
-        }
-    }
-    (lo, hi)
+    crate::cloud::bounds_of(points).0
 }
 
 fn check_voxel(voxel_size_m: f64) -> Result<()> {
@@ -131,40 +145,55 @@ pub fn voxel_down(cloud: &PointCloud, voxel_size_m: f64) -> Result<PointCloud> {
     if cloud.is_empty() {
         return Ok(PointCloud::default());
     }
-    let keys = voxel_keys(&cloud.points, voxel_size_m)?;
-    // Run boundaries of equal keys.
-    let mut starts = Vec::with_capacity(keys.len() / 4 + 1);
-    for i in 0..keys.len() {
-        if i == 0 || keys[i].0 != keys[i - 1].0 {
-            starts.push(i);
+    let key_of = voxel_key_of(&cloud.points, voxel_size_m)?;
+    if cloud.len() >= u32::MAX as usize {
+        return Err(Error::InvalidInput(format!("{} points are more than a voxel grid holds", cloud.len())));
+    }
+    let mut table = VoxelTable::with_capacity(cloud.len());
+    let mut sums: Vec<[f64; 3]> = Vec::new();
+    let mut counts: Vec<u32> = Vec::new();
+    let mut normal_sums: Vec<[f64; 3]> = Vec::new();
+    let mut color_sums: Vec<[u64; 3]> = Vec::new();
+    for (i, p) in cloud.points.iter().enumerate() {
+        let (v, new) = table.voxel(key_of(p));
+        if new {
+            sums.push([0.0; 3]);
+            counts.push(0);
+            if cloud.normals.is_some() {
+                normal_sums.push([0.0; 3]);
+            }
+            if cloud.colors.is_some() {
+                color_sums.push([0; 3]);
+            }
+        }
+        for k in 0..3 {
+            sums[v][k] += f64::from(p[k]);
+        }
+        counts[v] += 1;
+        if let Some(normals) = &cloud.normals {
+            for k in 0..3 {
+                normal_sums[v][k] += f64::from(normals[i][k]);
+            }
+        }
+        if let Some(colors) = &cloud.colors {
+            for k in 0..3 {
+                color_sums[v][k] += u64::from(colors[i][k]);
+            }
         }
     }
-    starts.push(keys.len());
-    let runs: Vec<(usize, usize)> = starts.windows(2).map(|w| (w[0], w[1])).collect();
-    let points: Vec<Point> = runs
-        .par_iter()
-        .map(|&(a, b)| {
-            let mut s = [0.0f64; 3];
-            for &(_, i) in &keys[a..b] {
-                let p = cloud.points[i as usize];
-                for k in 0..3 {
-                    s[k] += f64::from(p[k]);
-                }
-            }
-            let n = (b - a) as f64;
+    let order = table.sorted();
+    let points: Vec<Point> = order
+        .iter()
+        .map(|&v| {
+            let (s, n) = (sums[v as usize], f64::from(counts[v as usize]));
             [(s[0] / n) as f32, (s[1] / n) as f32, (s[2] / n) as f32]
         })
         .collect();
-    let normals = cloud.normals.as_ref().map(|normals| {
-        runs.par_iter()
-            .map(|&(a, b)| {
-                let mut s = [0.0f64; 3];
-                for &(_, i) in &keys[a..b] {
-                    let p = normals[i as usize];
-                    for k in 0..3 {
-                        s[k] += f64::from(p[k]);
-                    }
-                }
+    let normals = cloud.normals.as_ref().map(|_| {
+        order
+            .iter()
+            .map(|&v| {
+                let s = normal_sums[v as usize];
                 let n = (s[0] * s[0] + s[1] * s[1] + s[2] * s[2]).sqrt();
                 if n > 0.0 {
                     [(s[0] / n) as f32, (s[1] / n) as f32, (s[2] / n) as f32]
@@ -175,17 +204,12 @@ pub fn voxel_down(cloud: &PointCloud, voxel_size_m: f64) -> Result<PointCloud> {
             .collect()
     });
     // Colours are averaged per channel (rounded), as Open3D's voxel_down_sample does.
-    let colors = cloud.colors.as_ref().map(|colors| {
-        runs.par_iter()
-            .map(|&(a, b)| {
-                let mut s = [0u64; 3];
-                for &(_, i) in &keys[a..b] {
-                    for (sk, &c) in s.iter_mut().zip(&colors[i as usize]) {
-                        *sk += u64::from(c);
-                    }
-                }
-                let n = (b - a) as u64;
-                s.map(|sk| ((2 * sk + n) / (2 * n)) as u8)
+    let colors = cloud.colors.as_ref().map(|_| {
+        order
+            .iter()
+            .map(|&v| {
+                let n = u64::from(counts[v as usize]);
+                color_sums[v as usize].map(|sk| ((2 * sk + n) / (2 * n)) as u8)
             })
             .collect()
     });
@@ -201,8 +225,12 @@ pub fn count_voxels(points: &[Point], voxel_size_m: f64) -> Result<usize> {
     if points.is_empty() {
         return Ok(0);
     }
-    let keys = voxel_keys(points, voxel_size_m)?;
-    Ok(1 + keys.windows(2).filter(|w| w[0].0 != w[1].0).count())
+    let key_of = voxel_key_of(points, voxel_size_m)?;
+    let mut table = VoxelTable::with_capacity(points.len());
+    for p in points {
+        table.voxel(key_of(p));
+    }
+    Ok(table.keys.len())
 }
 
 #[cfg(test)]
@@ -239,11 +267,55 @@ mod tests {
         assert!(voxel_down(&wide, 1e-3).is_err());
     }
 
+    /// The definition: points sorted by (21-bit field key, index), runs of equal keys averaged
+    /// in that order.
+    fn reference(cloud: &PointCloud, voxel: f64) -> PointCloud {
+        let (lo, _) = bounds(&cloud.points);
+        let inv = 1.0 / voxel;
+        let mut keys: Vec<(u64, usize)> = cloud
+            .points
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let mut key = 0u64;
+                for k in 0..3 {
+                    let c = ((f64::from(p[k]) - f64::from(lo[k])) * inv).floor().max(0.0) as u64;
+                    key = (key << 21) | c.min((1 << 21) - 1);
+                }
+                (key, i)
+            })
+            .collect();
+        keys.sort_unstable();
+        let mut out = PointCloud::default();
+        let (mut normals, mut colors) = (Vec::new(), Vec::new());
+        for run in keys.chunk_by(|a, b| a.0 == b.0) {
+            let n = run.len() as f64;
+            let mut s = [0.0f64; 3];
+            let mut m = [0.0f64; 3];
+            let mut c = [0u64; 3];
+            for &(_, i) in run {
+                for k in 0..3 {
+                    s[k] += f64::from(cloud.points[i][k]);
+                    m[k] += f64::from(cloud.normals.as_ref().unwrap()[i][k]);
+                    c[k] += u64::from(cloud.colors.as_ref().unwrap()[i][k]);
+                }
+            }
+            out.points.push(s.map(|x| (x / n) as f32));
+            let len = (m[0] * m[0] + m[1] * m[1] + m[2] * m[2]).sqrt();
+            normals.push(if len > 0.0 { m.map(|x| (x / len) as f32) } else { [0.0; 3] });
+            let r = run.len() as u64;
+            colors.push(c.map(|x| ((2 * x + r) / (2 * r)) as u8));
+        }
+        out.normals = Some(normals);
+        out.colors = Some(colors);
+        out
+    }
+
     #[test]
-    fn radix_keys_order_as_the_bit_fields() {
-        // The compact keys and their radix sort against the 21-bit fields and a comparison sort,
-        // on clouds whose cells need one, two and three radix passes.
-        for (scale, voxel) in [(0.5f32, 0.1), (3.0, 0.05), (6.0, 0.016)] {
+    fn voxels_are_the_sorted_definition_bit_for_bit() {
+        // A few hundred voxels up to nearly one per point (the table grows many times), and a
+        // scan-like order where consecutive points share voxels.
+        for (scale, voxel) in [(0.5f32, 0.1), (3.0, 0.05), (6.0, 0.016), (6.0, 0.002)] {
             let pts: Vec<Point> = (0..20_000)
                 .map(|i| {
                     let t = i as f32;
@@ -254,28 +326,19 @@ mod tests {
                     ]
                 })
                 .collect();
-            let got = voxel_keys(&pts, voxel).unwrap();
-            let (lo, _) = bounds(&pts);
-            let inv = 1.0 / voxel;
-            let mut want: Vec<(u64, u32)> = pts
-                .iter()
-                .enumerate()
-                .map(|(i, p)| {
-                    let mut key = 0u64;
-                    for k in 0..3 {
-                        let c = ((f64::from(p[k]) - f64::from(lo[k])) * inv).floor().max(0.0) as u64;
-                        key = (key << 21) | c.min((1 << 21) - 1);
-                    }
-                    (key, i as u32)
-                })
-                .collect();
-            want.sort_unstable();
-            assert_eq!(got.len(), want.len());
-            for (g, w) in got.iter().zip(&want) {
-                assert_eq!(g.1, w.1);
-            }
-            let runs = |k: &[(u64, u32)]| k.windows(2).filter(|w| w[0].0 != w[1].0).count();
-            assert_eq!(runs(&got), runs(&want));
+            let normals: Vec<Point> =
+                (0..pts.len()).map(|i| [(i as f32).sin(), 1.0, (i as f32).cos()]).collect();
+            let colors: Vec<[u8; 3]> =
+                (0..pts.len()).map(|i| [i as u8, (i / 7) as u8, 255 - (i / 3) as u8]).collect();
+            let mut cloud = PointCloud::new(pts).with_colors(Some(colors));
+            cloud.normals = Some(normals);
+            let got = voxel_down(&cloud, voxel).unwrap();
+            let want = reference(&cloud, voxel);
+            assert!(want.len() > 100, "{}", want.len());
+            assert_eq!(got.points, want.points);
+            assert_eq!(got.normals, want.normals);
+            assert_eq!(got.colors, want.colors);
+            assert_eq!(count_voxels(&cloud.points, voxel).unwrap(), want.len());
         }
     }
 

@@ -515,6 +515,19 @@ fn skip_binary<'a>(
     Ok(body)
 }
 
+/// Three f32 values at byte offsets `at` (each `+ 4 <= stride`) of every `stride`-byte record.
+fn read_f32_triples(data: &[u8], stride: usize, at: [usize; 3], big_endian: bool) -> Vec<[f32; 3]> {
+    fn read<const BIG: bool>(data: &[u8], stride: usize, at: [usize; 3]) -> Vec<[f32; 3]> {
+        let f = |rec: &[u8], o: usize| {
+            rec.get(o..o + 4)
+                .and_then(|s| <[u8; 4]>::try_from(s).ok())
+                .map_or(f32::NAN, |b| if BIG { f32::from_be_bytes(b) } else { f32::from_le_bytes(b) })
+        };
+        data.chunks_exact(stride).map(|rec| at.map(|o| f(rec, o))).collect()
+    }
+    if big_endian { read::<true>(data, stride, at) } else { read::<false>(data, stride, at) }
+}
+
 fn read_binary(
     body: &[u8],
     big_endian: bool,
@@ -578,6 +591,23 @@ fn read_binary(
                 }
             };
             let normal_offsets = offsets.get(3..).unwrap_or_default();
+            if !layout.colors
+                && let [a, b, c, ..] = offsets[..]
+                && offsets
+                    .get(..geometry)
+                    .unwrap_or_default()
+                    .iter()
+                    .all(|&o| o.checked_add(4).is_some_and(|e| e <= stride))
+            {
+                // Positions (and normals) only, every offset checked to lie in the record: one
+                // loop without a failure path, which the compiler turns into plain loads.
+                let points = read_f32_triples(data, stride, [a, b, c], big_endian);
+                let normals = match *normal_offsets {
+                    [a, b, c] if with_normals => Some(read_f32_triples(data, stride, [a, b, c], big_endian)),
+                    _ => None,
+                };
+                return Ok(PointCloud { points, normals, colors: None, origin_m: [0.0; 3] });
+            }
             let float = layout.colors_float;
             for (i, rec) in data.chunks_exact(stride).enumerate() {
                 points.push(f3(rec, &offsets).ok_or_else(|| truncated(i, count, path))?);
