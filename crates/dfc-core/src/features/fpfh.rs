@@ -11,12 +11,13 @@
 //!    11-bin sub-histograms of the weighted sum normalised to sum to 100.
 //!
 //! Everything is computed in f64 and stored as f32; rayon-parallel over points. The pair features
-//! of a point's neighbours are computed eight at a time, vectorised (AVX2 where the CPU has it),
-//! with the operations of the definition but for `atan2`: alpha's bin comes from a polynomial
-//! arctangent (error below 1.2e-5 rad), and a pair whose approximate alpha lies within 1e-3 bins of
-//! a bin edge, or whose features are undefined, is binned by the definition with `atan2`. Each
-//! SPFH bin counts its pairs and adds the increment that many times, as the definition does. So
-//! the descriptors are the definition's, bit for bit, at every SIMD level.
+//! of a point's neighbours are first computed eight at a time in f32, vectorised (AVX2 where the
+//! CPU has it), with the operations of the definition but for `atan2` (a polynomial arctangent);
+//! a pair whose f32 values lie so near a bin edge or a decision of the definition that f32
+//! rounding could change it, or whose features are undefined, is binned by the f64 definition
+//! with `atan2` (about 1 % of pairs; the bounds are on `pair_bins_lanes`). Each SPFH bin counts
+//! its pairs and adds the increment that many times, as the definition does. So the descriptors
+//! are the definition's, bit for bit, at every SIMD level.
 
 use rayon::prelude::*;
 
@@ -36,13 +37,21 @@ fn v3(p: Point) -> [f64; 3] {
     [f64::from(p[0]), f64::from(p[1]), f64::from(p[2])]
 }
 
-#[inline]
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+/// A scalar of the pair features: f64 for the definition, f32 for the lane kernel.
+trait Real:
+    Copy + std::ops::Add<Output = Self> + std::ops::Sub<Output = Self> + std::ops::Mul<Output = Self>
+{
+}
+impl Real for f32 {}
+impl Real for f64 {}
+
+#[inline(always)]
+fn dot<T: Real>(a: [T; 3], b: [T; 3]) -> T {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
-#[inline]
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+#[inline(always)]
+fn cross<T: Real>(a: [T; 3], b: [T; 3]) -> [T; 3] {
     [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 }
 
@@ -108,22 +117,36 @@ fn pair_bins(p1: [f64; 3], n1: [f64; 3], p2: [f64; 3], n2: [f64; 3]) -> [usize; 
     scaled(f[0], f[1], f[2]).map(bin)
 }
 
-/// Pairs per call of the lane kernel.
+/// Pairs per call of the lane kernel: eight f32 lanes fill an AVX2 register.
 const LANES: usize = 8;
 
-/// An approximate alpha whose scaled value lies within this of an integer (a bin edge) goes to
-/// `atan2`: 1e-3 bins is 5.7e-4 rad, about 50 times [`atan2_approx`]'s error.
-const ALPHA_EDGE_MARGIN: f64 = 1e-3;
+/// A scaled alpha, phi or theta of the lane kernel within this of an integer (a bin edge) goes to
+/// the definition: 1e-3 bins, at least ten times the kernel's error bound (see
+/// [`pair_bins_lanes`]).
+const EDGE_MARGIN: f32 = 1e-3;
 
-/// `atan(r)` on `[0, 1]` (Abramowitz and Stegun 4.4.49: error 1e-5 rad; 1.15e-5 with these
+/// The frame's source is chosen by comparing `|angle1|` with `|angle2|` and `|angle2|` with 1;
+/// the kernel decides only where each difference exceeds this (its angles err by about 5e-7).
+const SWAP_MARGIN: f32 = 1e-4;
+
+/// The kernel's `v` is trusted where `|d x a| > SINE_FLOOR * |d|` (the normal at least 2.9
+/// degrees off the joining line), and its alpha where `(a.b, w.b)` is longer than this: below
+/// them the normalisations amplify f32 rounding.
+const SINE_FLOOR: f32 = 0.05;
+
+/// How far from 1 a normal's squared length may be for the kernel (whose error bounds assume unit
+/// normals); others go to the definition.
+const UNIT_MARGIN: f32 = 1e-3;
+
+/// `atan(r)` on `[0, 1]` (Abramowitz and Stegun 4.4.49: error 1e-5 rad; 1.2e-5 in f32 with these
 /// seven-digit coefficients, `atan2_approx_within_its_bound`).
-const ATAN_COEFFS: [f64; 5] = [0.999_866_0, -0.330_299_5, 0.180_141_0, -0.085_133_0, 0.020_835_1];
+const ATAN_COEFFS: [f32; 5] = [0.999_866, -0.330_299_5, 0.180_141, -0.085_133, 0.020_835_1];
 
-/// `atan2(y, x)` to 1.2e-5 rad from [`ATAN_COEFFS`] and the octant symmetries; `NaN` where either
+/// `atan2(y, x)` to 1.3e-5 rad from [`ATAN_COEFFS`] and the octant symmetries; `NaN` where either
 /// is `NaN` or both are zero or infinite. Branch-free, so that it vectorises.
 #[inline(always)]
-fn atan2_approx(y: f64, x: f64) -> f64 {
-    use std::f64::consts::{FRAC_PI_2, PI};
+fn atan2_approx(y: f32, x: f32) -> f32 {
+    use std::f32::consts::{FRAC_PI_2, PI};
     let (ax, ay) = (x.abs(), y.abs());
     // Selects, not `min`/`max`, so that a `NaN` in either reaches the ratio.
     let (lo, hi) = if ax < ay { (ax, ay) } else { (ay, ax) };
@@ -136,26 +159,50 @@ fn atan2_approx(y: f64, x: f64) -> f64 {
     if y < 0.0 { -a } else { a }
 }
 
+/// Whether a scaled value lies more than [`EDGE_MARGIN`] from the nearest integer (false for
+/// `NaN`).
+#[inline(always)]
+fn off_edge(t: f32) -> bool {
+    (t - f32::from((t + 0.5) as i16)).abs() > EDGE_MARGIN
+}
+
 /// The bins of `LANES` pairs `(p, n1)`-`(q[.][l], n2[.][l])` as [`pair_bins`] gives them, and for
-/// each lane whether it must be computed by [`pair_bins`] instead: undefined features, or an
-/// approximate alpha too close to a bin edge. Every other operation is [`pair_features`]'s, in
-/// its order, so phi's and theta's bins are its bins, and alpha's is too away from the edges.
+/// each lane whether it must be computed by [`pair_bins`] instead.
+///
+/// The lanes compute [`pair_features`]'s operations in f32 (eight to an AVX2 register) with a
+/// polynomial arctangent, so their values differ from the definition's f64 ones by a bounded
+/// error; a lane is kept only where that error cannot change a decision or a bin:
+/// - the frame choice: `|angle1|` and `|angle2|` differ, and `|angle2|` differs from 1, by more
+///   than [`SWAP_MARGIN`] (the angles err by a few f32 ulps, about 5e-7);
+/// - `v`: `|d x a| > SINE_FLOOR |d|`, so normalising it amplifies its error at most 20 times (to
+///   about 3e-6); alpha: `|(a.b, w.b)| > SINE_FLOOR`, so the arctangent's argument errs by at most
+///   about 6e-5 rad with the polynomial's 1.3e-5;
+/// - each scaled value (11 bins over its range) more than [`EDGE_MARGIN`] from a bin edge: the
+///   scaled errors are about 1e-4 (alpha), 2e-5 (phi) and 3e-6 (theta) bins, ten times less;
+/// - unit normals ([`UNIT_MARGIN`]), which the bounds above assume.
+///
+/// Everything else (undefined features, `NaN`s, overflow) fails one of the tests and goes to
+/// the definition. `lanes_agree_with_the_definition_pair_by_pair` checks every kept lane of the
+/// demo pair against it.
 #[inline(always)]
 fn pair_bins_lanes(
-    p: [f64; 3],
-    n1: [f64; 3],
-    q: &[[f64; LANES]; 3],
-    n2: &[[f64; LANES]; 3],
+    p: [f32; 3],
+    n1: [f32; 3],
+    q: &[[f32; LANES]; 3],
+    n2: &[[f32; LANES]; 3],
 ) -> ([[u8; 3]; LANES], [bool; LANES]) {
     let mut bins = [[0u8; 3]; LANES];
     let mut exact = [false; LANES];
+    let unit1 = (dot(n1, n1) - 1.0).abs() < UNIT_MARGIN;
     for l in 0..LANES {
         let m = [n2[0][l], n2[1][l], n2[2][l]];
         let d = [q[0][l] - p[0], q[1][l] - p[1], q[2][l] - p[2]];
         let len = dot(d, d).sqrt();
         let angle1 = dot(n1, d) / len;
         let angle2 = dot(m, d) / len;
-        let swap = angle1.abs() < angle2.abs() && angle2.abs() <= 1.0;
+        let (abs1, abs2) = (angle1.abs(), angle2.abs());
+        let swap = abs1 < abs2 && abs2 <= 1.0;
+        let sure = (abs1 - abs2).abs() > SWAP_MARGIN && (abs2 - 1.0).abs() > SWAP_MARGIN;
         let a = if swap { m } else { n1 };
         let b = if swap { n1 } else { m };
         let d = if swap { d.map(|x| -x) } else { d };
@@ -165,13 +212,25 @@ fn pair_bins_lanes(
         let v = v.map(|x| x / vn);
         let w = cross(a, v);
         let phi = dot(v, b);
-        let alpha = atan2_approx(dot(w, b), dot(a, b));
-        let t = scaled(alpha, phi, theta);
-        let edge = f64::from((t[0] + 0.5) as i32);
-        // False for a `NaN`, which goes to the definition too.
-        let off_edge = (t[0] - edge).abs() > ALPHA_EDGE_MARGIN;
-        exact[l] = len == 0.0 || vn == 0.0 || !off_edge;
-        bins[l] = t.map(|x| bin(x) as u8);
+        let (y, x) = (dot(w, b), dot(a, b));
+        let alpha = atan2_approx(y, x);
+        let half = BINS as f32 * 0.5;
+        let t = [
+            alpha * (BINS as f32 / (2.0 * std::f32::consts::PI)) + half,
+            phi * half + half,
+            theta * half + half,
+        ];
+        let kept = unit1
+            && (dot(m, m) - 1.0).abs() < UNIT_MARGIN
+            && sure
+            && vn > SINE_FLOOR * len
+            && x * x + y * y > SINE_FLOOR * SINE_FLOOR
+            && off_edge(t[0])
+            && off_edge(t[1])
+            && off_edge(t[2]);
+        exact[l] = !kept;
+        bins[l] =
+            t.map(|x| if x >= 0.0 { if x >= BINS as f32 { BINS as u8 - 1 } else { x as u8 } } else { 0 });
     }
     (bins, exact)
 }
@@ -187,16 +246,16 @@ fn spfh_point(points: &[Point], normals: &[Point], i: usize, others: &[(u32, f32
     let mut counts = [0u32; FPFH_DIM];
     for chunk in others.chunks(LANES) {
         // A short chunk leaves zeros in its last lanes, whose answers are not read.
-        let mut q = [[0.0f64; LANES]; 3];
-        let mut m = [[0.0f64; LANES]; 3];
+        let mut q = [[0.0f32; LANES]; 3];
+        let mut m = [[0.0f32; LANES]; 3];
         for (l, &(j, _)) in chunk.iter().enumerate() {
             let (a, b) = (points[j as usize], normals[j as usize]);
             for c in 0..3 {
-                q[c][l] = f64::from(a[c]);
-                m[c][l] = f64::from(b[c]);
+                q[c][l] = a[c];
+                m[c][l] = b[c];
             }
         }
-        let (bins, exact) = pair_bins_lanes(p, n1, &q, &m);
+        let (bins, exact) = pair_bins_lanes(points[i], normals[i], &q, &m);
         for (l, &(j, _)) in chunk.iter().enumerate() {
             let b = if exact[l] {
                 let j = j as usize;
@@ -248,9 +307,10 @@ fn spfh_at(
 const GROUP: usize = 4;
 
 /// FPFH of points `first..first + out.len()` (at most [`GROUP`]) from their neighbourhoods (each
-/// point itself first) and every point's SPFH, into `out`. Each block's normaliser is a sum of
-/// 11 products per neighbour in a fixed order, one long chain of dependent additions per point:
-/// the points of a group take turns, neighbour by neighbour, so that their chains overlap.
+/// point itself first) and every point's SPFH, into `out`. Each block's normaliser is the sum of
+/// its 11 weighted bins once they are complete (`Open3D` adds every product to it as it goes: the
+/// same sum in another order, which moves the f64 normaliser by an ulp or so and an f32 output
+/// bin almost never). The points of a group take turns, neighbour by neighbour.
 #[inline(always)]
 fn fpfh_group(
     points: &[Point],
@@ -261,7 +321,6 @@ fn fpfh_group(
 ) {
     let m = out.len();
     let mut acc = [[0.0f64; FPFH_DIM]; GROUP];
-    let mut sum = [[0.0f64; 3]; GROUP];
     let nbs: [&[(u32, f32)]; GROUP] =
         std::array::from_fn(|g| if g < m { &neighborhoods[first + g][..] } else { &[] });
     let longest = nbs.iter().map(|nb| nb.len()).max().unwrap_or(0);
@@ -282,15 +341,8 @@ fn fpfh_group(
             // One division per neighbour instead of one per bin (Open3D divides each bin: the
             // products differ from its quotients by at most an f64 ulp).
             let w = 1.0 / dist2;
-            let v: [f64; FPFH_DIM] = std::array::from_fn(|k| s[k] * w);
             for k in 0..FPFH_DIM {
-                acc[g][k] += v[k];
-            }
-            // Each block's sum in the order of its bins.
-            for k in 0..BINS {
-                sum[g][0] += v[k];
-                sum[g][1] += v[BINS + k];
-                sum[g][2] += v[2 * BINS + k];
+                acc[g][k] += s[k] * w;
             }
         }
     }
@@ -299,7 +351,12 @@ fn fpfh_group(
         if nbs[g].len() <= 1 {
             continue;
         }
-        let norm = sum[g].map(|s| if s == 0.0 { s } else { 100.0 / s });
+        // Each block's normaliser: the sum of its weighted bins, in bin order.
+        let mut sum = [0.0f64; 3];
+        for k in 0..FPFH_DIM {
+            sum[k / BINS] += acc[g][k];
+        }
+        let norm = sum.map(|s| if s == 0.0 { s } else { 100.0 / s });
         let own = &spfh[first + g];
         for k in 0..FPFH_DIM {
             out[g][k] = (acc[g][k] * norm[k / BINS] + own[k]) as f32;
@@ -481,10 +538,11 @@ mod tests {
                         let s = &spfh[j as usize];
                         let w = 1.0 / dist2;
                         for k in 0..FPFH_DIM {
-                            let v = s[k] * w;
-                            sum[k / BINS] += v;
-                            acc[k] += v;
+                            acc[k] += s[k] * w;
                         }
+                    }
+                    for k in 0..FPFH_DIM {
+                        sum[k / BINS] += acc[k];
                     }
                     for s in &mut sum {
                         if *s != 0.0 {
@@ -578,8 +636,8 @@ mod tests {
     #[test]
     fn lanes_agree_with_the_definition_pair_by_pair() {
         // Every neighbour pair of the demo pair's source at the pipeline's settings: the lanes
-        // the kernel keeps have the definition's bins; the polynomial alone would move a few
-        // alpha bins, which the lanes sent to `atan2` cover.
+        // the kernel keeps have the definition's bins; f32 and the polynomial alone would move a
+        // few bins, which the lanes sent to the definition cover.
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/demo");
         let cloud = crate::io::read_cloud(dir.join("cloud_bin_1.ply")).unwrap();
         let down = crate::geometry::voxel_down(&cloud, 0.05).unwrap();
@@ -593,15 +651,15 @@ mod tests {
             search.knn_within(&pts[i], 100, &mut nb);
             let (p, n1) = (v3(pts[i]), v3(nrm[i]));
             for chunk in nb[1..].chunks(LANES) {
-                let mut q = [[0.0f64; LANES]; 3];
-                let mut m = [[0.0f64; LANES]; 3];
+                let mut q = [[0.0f32; LANES]; 3];
+                let mut m = [[0.0f32; LANES]; 3];
                 for (l, &(j, _)) in chunk.iter().enumerate() {
                     for c in 0..3 {
-                        q[c][l] = f64::from(pts[j as usize][c]);
-                        m[c][l] = f64::from(nrm[j as usize][c]);
+                        q[c][l] = pts[j as usize][c];
+                        m[c][l] = nrm[j as usize][c];
                     }
                 }
-                let (bins, exact) = pair_bins_lanes(p, n1, &q, &m);
+                let (bins, exact) = pair_bins_lanes(pts[i], nrm[i], &q, &m);
                 for (l, &(j, _)) in chunk.iter().enumerate() {
                     let want = pair_bins(p, n1, v3(pts[j as usize]), v3(nrm[j as usize]));
                     let got = bins[l].map(usize::from);
@@ -615,9 +673,11 @@ mod tests {
                 }
             }
         }
-        println!("{pairs} pairs, {sent} sent to atan2, {moved} of them binned differently by the polynomial");
+        println!(
+            "{pairs} pairs, {sent} sent to the definition, {moved} of them binned differently by the lanes"
+        );
         assert!(pairs > 100_000);
-        assert!(sent * 100 < pairs, "{sent} of {pairs} pairs sent to atan2");
+        assert!(sent * 100 < 3 * pairs, "{sent} of {pairs} pairs sent to the definition");
     }
 
     #[test]
@@ -627,16 +687,16 @@ mod tests {
         for s in 0..=steps {
             let angle = -std::f64::consts::PI + 2.0 * std::f64::consts::PI * f64::from(s) / f64::from(steps);
             for r in [1e-3, 1.0, 7.5e4] {
-                let (y, x) = (r * angle.sin(), r * angle.cos());
-                worst = worst.max((atan2_approx(y, x) - y.atan2(x)).abs());
+                let (y, x) = ((r * angle.sin()) as f32, (r * angle.cos()) as f32);
+                let want = f64::from(y).atan2(f64::from(x));
+                worst = worst.max((f64::from(atan2_approx(y, x)) - want).abs());
             }
         }
-        // The edge margin is about 50 times the error.
-        assert!(worst < 1.2e-5, "{worst}");
-        assert!(ALPHA_EDGE_MARGIN * 2.0 * std::f64::consts::PI / BINS as f64 > 40.0 * worst);
+        // The alpha error budget of `pair_bins_lanes`: 1.3e-5 rad.
+        assert!(worst < 1.3e-5, "{worst}");
         assert!(atan2_approx(0.0, 0.0).is_nan());
-        assert!(atan2_approx(f64::NAN, 1.0).is_nan());
-        assert!(atan2_approx(1.0, f64::NAN).is_nan());
+        assert!(atan2_approx(f32::NAN, 1.0).is_nan());
+        assert!(atan2_approx(1.0, f32::NAN).is_nan());
     }
 
     #[test]
