@@ -11,6 +11,7 @@ use crate::config::{Config, LocalSets, Method};
 use crate::error::{Error, Result};
 use crate::features::{Fpfh, compute_fpfh};
 use crate::geometry::PointIndex;
+use crate::geometry::index::NearestSearch;
 use crate::geometry::voxel::count_voxels;
 use crate::geometry::{Transform, estimate_normals, voxel_down};
 use crate::matching::match_features;
@@ -552,7 +553,8 @@ impl Registrar {
         let mut final_t = solver_t;
         let mut icp_iterations = 0;
         let t = Instant::now();
-        let (mut fitness, mut rmse_m) = overlap(&src.points, ti, &solver_t, tau);
+        let near = NearestSearch::new(&tgt.points, ti, tau);
+        let (mut fitness, mut rmse_m) = overlap(&src.points, &near, &solver_t, tau);
         let wanted = match parts.icp {
             IcpWhen::Always => true,
             IcpWhen::Verified => outcome.verified,
@@ -570,7 +572,7 @@ impl Registrar {
             // A refined pose is kept unless it explains clearly fewer points than the solver's
             // (ICP that slides away, on thin structure or far from the origin, loses most of
             // them; a converging one may lose a few at the threshold's edge while getting closer).
-            let (f, e) = overlap(&src.points, ti, &r.target_from_source, tau);
+            let (f, e) = overlap(&src.points, &near, &r.target_from_source, tau);
             // A verified answer's refinement must keep to the correspondences that verified it;
             // if it leaves them, the dense clouds disagree with the evidence: the answer is no
             // longer trusted and the solver's pose (the hypothesis the evidence supports) stays.
@@ -586,7 +588,7 @@ impl Registrar {
             }
         }
         timings.refine_ms = ms(t);
-        let overlap_inlier_ratio = overlap_inlier_ratio(&corr, ti, &final_t, tau);
+        let overlap_inlier_ratio = overlap_inlier_ratio(&corr, &near, &final_t, tau);
         // Back from the working frame to the clouds' own coordinates.
         let origin_m = tgt.origin_m;
         let in_clouds_frame = |t: Transform| if origin_m == [0.0; 3] { t } else { t.from_relative(origin_m) };
@@ -715,9 +717,13 @@ impl Registrar {
         }
         let mut network_ms = 0.0;
         let mut model_load_ms = 0.0;
+        // The bit matrix, kept for the wide search (the same threshold).
+        let prepared = (s.method == Method::Sc2)
+            .then(|| sc2::Prepared::new(corr, s.sc2_params(tau_m).sigma_m))
+            .flatten();
         let result = match s.method {
             Method::Geometric => consistency::solve(corr, &s.consistency_params(tau_m, s.nms_radius_tau)),
-            Method::Sc2 => sc2::solve(corr, &s.sc2_params(tau_m)),
+            Method::Sc2 => prepared.as_ref().and_then(|p| p.solve(&s.sc2_params(tau_m))),
             Method::Ransac => ransac::solve(
                 corr,
                 &RansacParams {
@@ -820,7 +826,7 @@ impl Registrar {
                 verified && r.runner_up_inliers as f64 <= s.sc2.wide_search_above_ratio * r.num_inliers as f64
             });
             if !clear && corr.len() >= 3 {
-                result = sc2::solve(corr, &s.sc2_wide_params(tau_m));
+                result = prepared.as_ref().and_then(|p| p.solve(&s.sc2_wide_params(tau_m)));
                 (verified, reason) = check(result.as_ref());
                 wide_search = true;
             }
@@ -831,7 +837,7 @@ impl Registrar {
 
 /// Of the correspondences whose source point `t` moves within `tau_m` of an indexed (target)
 /// point, the fraction it moves within `tau_m` of its own target point (0 if none is near).
-fn overlap_inlier_ratio(corr: &Correspondences, index: &PointIndex, t: &Transform, tau_m: f64) -> f64 {
+fn overlap_inlier_ratio(corr: &Correspondences, index: &NearestSearch<'_>, t: &Transform, tau_m: f64) -> f64 {
     use rayon::prelude::*;
     let tau2 = (tau_m * tau_m) as f32;
     let m = t.to_f32();
@@ -851,7 +857,12 @@ fn overlap_inlier_ratio(corr: &Correspondences, index: &PointIndex, t: &Transfor
 
 /// Fraction of `points` (moved by `t`) with an indexed point within `tau_m`, and their RMS
 /// distance.
-fn overlap(points: &[crate::cloud::Point], index: &PointIndex, t: &Transform, tau_m: f64) -> (f64, f64) {
+fn overlap(
+    points: &[crate::cloud::Point],
+    index: &NearestSearch<'_>,
+    t: &Transform,
+    tau_m: f64,
+) -> (f64, f64) {
     use rayon::prelude::*;
     let tau2 = (tau_m * tau_m) as f32;
     let d: Vec<f32> = points

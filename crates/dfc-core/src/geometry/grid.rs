@@ -15,12 +15,12 @@ use crate::cloud::Point;
 
 /// The most cells a grid may have, and the most per point (beyond either, the k-d tree).
 const MAX_CELLS: usize = 1 << 24;
+const MAX_CELLS_PER_POINT: usize = 64;
 
 thread_local! {
     /// The sort keys of [`RadiusGrid::knn_within`]'s candidates, one buffer per thread.
     static KEYS: std::cell::RefCell<Vec<u64>> = const { std::cell::RefCell::new(Vec::new()) };
 }
-const MAX_CELLS_PER_POINT: usize = 64;
 
 /// Points sorted into cells of one fixed radius.
 #[derive(Debug, Clone)]
@@ -113,6 +113,39 @@ impl RadiusGrid {
         (c[2] * self.dims[1] + c[1]) * self.dims[0] + c[0]
     }
 
+    /// The nearest of the points in the cells around `q` as `(index, squared distance)`, ties
+    /// by index; `None` if those cells are empty. Whenever some point lies within the grid's
+    /// radius of `q`, this is the nearest point of all (every such point is in those cells, and
+    /// the squared distances are kiddo's); else it may be a farther point, or none.
+    #[must_use]
+    pub fn nearest_candidate(&self, q: &Point) -> Option<(u32, f32)> {
+        // Distance, then index, as one integer (as in `knn_within`; a `NaN` distance orders
+        // after every number): the minimum without a branch per candidate.
+        let mut best = u64::MAX;
+        for run in self.runs_around(q) {
+            for (p, &id) in self.xyz[run.clone()].iter().zip(&self.ids[run]) {
+                let (dx, dy, dz) = (q[0] - p[0], q[1] - p[1], q[2] - p[2]);
+                let d2 = (dx * dx + dy * dy) + dz * dz;
+                best = best.min((u64::from(d2.to_bits()) << 32) | u64::from(id));
+            }
+        }
+        (best != u64::MAX).then(|| (best as u32, f32::from_bits((best >> 32) as u32)))
+    }
+
+    /// The entries of the 27 cells around `q`'s cell (fewer at the grid's border) as nine
+    /// ranges of `xyz` and `ids`: cells `x - 1..=x + 1` of one row are contiguous.
+    fn runs_around(&self, q: &Point) -> impl Iterator<Item = std::ops::Range<usize>> + '_ {
+        let c = self.cell_coords(q);
+        let range = move |axis: usize| c[axis].saturating_sub(1)..=(c[axis] + 1).min(self.dims[axis] - 1);
+        let (x0, x1) = (c[0].saturating_sub(1), (c[0] + 1).min(self.dims[0] - 1));
+        range(2).flat_map(move |z| {
+            range(1).map(move |y| {
+                let row = (z * self.dims[1] + y) * self.dims[0];
+                self.starts[row + x0] as usize..self.starts[row + x1 + 1] as usize
+            })
+        })
+    }
+
     /// Up to `k` nearest points within the grid's radius of `q`, sorted by squared distance (ties
     /// by index), into `out` as `(index, squared distance)` after clearing it.
     pub fn knn_within(&self, q: &Point, k: usize, out: &mut Vec<(u32, f32)>) {
@@ -121,29 +154,20 @@ impl RadiusGrid {
             return;
         }
         let r2 = self.radius_m * self.radius_m;
-        let c = self.cell_coords(q);
-        let range = |axis: usize| c[axis].saturating_sub(1)..=(c[axis] + 1).min(self.dims[axis] - 1);
-        let (x0, x1) = (c[0].saturating_sub(1), (c[0] + 1).min(self.dims[0] - 1));
-        for z in range(2) {
-            for y in range(1) {
-                let row = (z * self.dims[1] + y) * self.dims[0];
-                // Cells x0..=x1 of one row are contiguous in the sorted points.
-                let from = self.starts[row + x0] as usize;
-                let to = self.starts[row + x1 + 1] as usize;
-                // Every candidate is written, and kept by advancing past it: no branch to
-                // mispredict on the radius test.
-                let kept = out.len();
-                out.resize(kept + (to - from), (0, 0.0));
-                let slots = &mut out[kept..];
-                let mut m = 0;
-                for (p, &id) in self.xyz[from..to].iter().zip(&self.ids[from..to]) {
-                    let (dx, dy, dz) = (q[0] - p[0], q[1] - p[1], q[2] - p[2]);
-                    let d2 = (dx * dx + dy * dy) + dz * dz;
-                    slots[m] = (id, d2);
-                    m += usize::from(d2 <= r2);
-                }
-                out.truncate(kept + m);
+        for run in self.runs_around(q) {
+            // Every candidate is written, and kept by advancing past it: no branch to
+            // mispredict on the radius test.
+            let kept = out.len();
+            out.resize(kept + run.len(), (0, 0.0));
+            let slots = &mut out[kept..];
+            let mut m = 0;
+            for (p, &id) in self.xyz[run.clone()].iter().zip(&self.ids[run]) {
+                let (dx, dy, dz) = (q[0] - p[0], q[1] - p[1], q[2] - p[2]);
+                let d2 = (dx * dx + dy * dy) + dz * dz;
+                slots[m] = (id, d2);
+                m += usize::from(d2 <= r2);
             }
+            out.truncate(kept + m);
         }
         // Distance, then index, as one integer: the squared distances that pass the radius test
         // are non-negative (`+0.0` at least), where the bits of an f32 order as its values.
@@ -197,6 +221,24 @@ mod tests {
             let mut got = Vec::new();
             grid.knn_within(&q, k, &mut got);
             prop_assert_eq!(got, brute(&pts, &q, k, r));
+        }
+
+        #[test]
+        fn nearest_candidate_is_the_nearest_within_the_radius(
+            pts in prop::collection::vec(prop::array::uniform3(-3.0f32..3.0), 1..400),
+            q in prop::array::uniform3(-4.0f32..4.0),
+            r in 0.2f32..2.0,
+            on_a_point in any::<bool>(),
+        ) {
+            let grid = RadiusGrid::new(&pts, r).expect("a 6 m box at 0.2 m or more fits");
+            let q = if on_a_point { pts[pts.len() / 2] } else { q };
+            let want = brute(&pts, &q, 1, r).first().copied();
+            let got = grid.nearest_candidate(&q).filter(|&(_, d2)| d2 <= r * r);
+            prop_assert_eq!(got, want);
+            if let Some((i, d2)) = grid.nearest_candidate(&q) {
+                let (dx, dy, dz) = (q[0] - pts[i as usize][0], q[1] - pts[i as usize][1], q[2] - pts[i as usize][2]);
+                prop_assert_eq!(d2, (dx * dx + dy * dy) + dz * dz);
+            }
         }
 
         #[test]

@@ -103,3 +103,32 @@ impl<'a> RadiusSearch<'a> {
         }
     }
 }
+
+/// The nearest point of `points` to each query, for queries that only use it within
+/// `radius_m`: through a [`RadiusGrid`](crate::geometry::RadiusGrid) where one can be built (27
+/// cells instead of a tree descent), else through `index`. What ICP and the overlap measures
+/// need.
+pub(crate) enum NearestSearch<'a> {
+    Grid(crate::geometry::RadiusGrid),
+    Tree(&'a PointIndex),
+}
+
+impl<'a> NearestSearch<'a> {
+    pub(crate) fn new(points: &[Point], index: &'a PointIndex, radius_m: f64) -> Self {
+        match crate::geometry::RadiusGrid::new(points, radius_m as f32) {
+            Some(g) => Self::Grid(g),
+            None => Self::Tree(index),
+        }
+    }
+
+    /// The nearest point `(index, squared distance)` whenever it lies within the radius (then
+    /// kiddo's, up to the choice between points at exactly equal distances: the grid takes the
+    /// lowest index); otherwise a farther point or `None`. Callers keep only answers within the
+    /// radius.
+    pub(crate) fn nearest(&self, q: &Point) -> Option<(u32, f32)> {
+        match self {
+            Self::Grid(g) => g.nearest_candidate(q),
+            Self::Tree(index) => index.nearest(q),
+        }
+    }
+}

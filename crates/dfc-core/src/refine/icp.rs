@@ -14,6 +14,7 @@ use serde::{Deserialize, Serialize};
 use crate::cloud::Point;
 use crate::geometry::PointIndex;
 use crate::geometry::Transform;
+use crate::geometry::index::NearestSearch;
 use crate::solver::svd::weighted_procrustes;
 
 /// The ICP error metric.
@@ -104,10 +105,11 @@ pub fn icp(
     if source.is_empty() || target_index.is_empty() {
         return result;
     }
+    let search = NearestSearch::new(target, target_index, p.max_correspondence_distance_m);
     for it in 0..p.max_iterations {
         let moved: Vec<Point> = source.par_iter().map(|x| t.apply(*x)).collect();
         let pairs: Vec<Option<(u32, f32)>> =
-            moved.par_iter().map(|q| target_index.nearest(q).filter(|&(_, d2)| d2 <= max_d2)).collect();
+            moved.par_iter().map(|q| search.nearest(q).filter(|&(_, d2)| d2 <= max_d2)).collect();
         let matched = pairs.iter().flatten().count();
         let sse: f64 = pairs.iter().flatten().map(|&(_, d2)| f64::from(d2)).sum();
         result.fitness = matched as f64 / source.len() as f64;

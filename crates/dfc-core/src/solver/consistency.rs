@@ -18,7 +18,7 @@ use rayon::prelude::*;
 use super::SolverResult;
 use super::compatibility::SoaCorrespondences;
 use super::svd::{weighted_procrustes, weighted_reflection};
-use super::verify::{Hypothesis, inlier_mask, mirror_runner_up, runner_up_inliers};
+use super::verify::{Hypothesis, consistency_result};
 use crate::cloud::Correspondences;
 use crate::geometry::Transform;
 use crate::simd::{self, Level, dot_lanes};
@@ -140,17 +140,7 @@ pub fn solve_with_scores(
 
     let best = Hypothesis::best(&hypotheses)?;
     let (t, count, _) = refine(c, soa, best.target_from_source, best.num_inliers, best.score, p);
-    let mask = inlier_mask(c, &t, p.inlier_threshold_m);
-    let runner_up = runner_up_inliers(c, &mask, &hypotheses, p.inlier_threshold_m);
-    let mirror = mirror_runner_up(c, &mask, &mirrors, p.inlier_threshold_m);
-    Some(SolverResult {
-        target_from_source: t,
-        num_inliers: count,
-        inlier_mask: mask,
-        num_hypotheses: hypotheses.len(),
-        runner_up_inliers: runner_up,
-        mirror_inliers: mirror,
-    })
+    Some(consistency_result(c, (t, count), &hypotheses, &mirrors, p.inlier_threshold_m))
 }
 
 /// A seed's local set: the seed, then its neighbours in ascending index.

@@ -27,7 +27,7 @@ use super::SolverResult;
 use super::compatibility::SoaCorrespondences;
 use super::consistency::{principal_vector, refine_hypothesis, select_seeds};
 use super::svd::{weighted_procrustes, weighted_reflection};
-use super::verify::{Hypothesis, inlier_mask, mirror_runner_up, runner_up_inliers};
+use super::verify::{Hypothesis, consistency_result, mirror_runner_up, runner_up_inliers};
 use crate::cloud::Correspondences;
 use crate::simd::{self, Level};
 
@@ -463,33 +463,52 @@ fn local_matrix(bits: &BitMatrix, local: &[u32]) -> Vec<f32> {
 /// [`MAX_CORRESPONDENCES`], or no hypothesis.
 #[must_use]
 pub fn solve(c: &Correspondences, p: &Sc2Params) -> Option<SolverResult> {
-    let n = c.len();
-    if !(3..=MAX_CORRESPONDENCES).contains(&n) {
-        return None;
+    Prepared::new(c, p.sigma_m)?.solve(p)
+}
+
+/// The correspondences with their bit matrix, for solving more than once with one compatibility
+/// threshold (the pipeline's wide search after the first): the matrix is built once.
+#[derive(Debug)]
+pub struct Prepared<'a> {
+    c: &'a Correspondences,
+    soa: SoaCorrespondences,
+    bits: BitMatrix,
+    sigma_m: f64,
+}
+
+impl<'a> Prepared<'a> {
+    /// `None` with fewer than three correspondences or more than [`MAX_CORRESPONDENCES`].
+    #[must_use]
+    pub fn new(c: &'a Correspondences, sigma_m: f64) -> Option<Self> {
+        if !(3..=MAX_CORRESPONDENCES).contains(&c.len()) {
+            return None;
+        }
+        let soa = SoaCorrespondences::new(c);
+        let bits = BitMatrix::new(&soa, sigma_m);
+        Some(Self { c, soa, bits, sigma_m })
     }
-    let soa = SoaCorrespondences::new(c);
-    let (hypotheses, mirrors) = scored_hypotheses(c, &soa, p);
-    let best = Hypothesis::best(&hypotheses)?;
-    let (t, count, _) = refine_hypothesis(
-        c,
-        &soa,
-        best.target_from_source,
-        best.num_inliers,
-        best.score,
-        p.inlier_threshold_m,
-        p.refine_iterations,
-    );
-    let mask = inlier_mask(c, &t, p.inlier_threshold_m);
-    let runner_up = runner_up_inliers(c, &mask, &hypotheses, p.inlier_threshold_m);
-    let mirror = mirror_runner_up(c, &mask, &mirrors, p.inlier_threshold_m);
-    Some(SolverResult {
-        target_from_source: t,
-        num_inliers: count,
-        inlier_mask: mask,
-        num_hypotheses: hypotheses.len(),
-        runner_up_inliers: runner_up,
-        mirror_inliers: mirror,
-    })
+
+    /// [`solve`] with `p`, whose `sigma_m` must be the one prepared for (`None` otherwise).
+    #[must_use]
+    pub fn solve(&self, p: &Sc2Params) -> Option<SolverResult> {
+        #[allow(clippy::float_cmp)] // the same parameter, not a computed value
+        if p.sigma_m != self.sigma_m {
+            return None;
+        }
+        let (c, soa) = (self.c, &self.soa);
+        let (hypotheses, mirrors) = scored_hypotheses(c, soa, &self.bits, p);
+        let best = Hypothesis::best(&hypotheses)?;
+        let (t, count, _) = refine_hypothesis(
+            c,
+            soa,
+            best.target_from_source,
+            best.num_inliers,
+            best.score,
+            p.inlier_threshold_m,
+            p.refine_iterations,
+        );
+        Some(consistency_result(c, (t, count), &hypotheses, &mirrors, p.inlier_threshold_m))
+    }
 }
 
 /// The solver's hypotheses as a second opinion on another solver's answer: the most
@@ -498,11 +517,10 @@ pub fn solve(c: &Correspondences, p: &Sc2Params) -> Option<SolverResult> {
 /// the solver cannot run (fewer than three or more than [`MAX_CORRESPONDENCES`] correspondences).
 #[must_use]
 pub fn runner_up_outside(c: &Correspondences, winner_mask: &[bool], p: &Sc2Params) -> (usize, usize) {
-    if !(3..=MAX_CORRESPONDENCES).contains(&c.len()) {
+    let Some(prepared) = Prepared::new(c, p.sigma_m) else {
         return (0, 0);
-    }
-    let soa = SoaCorrespondences::new(c);
-    let (hypotheses, mirrors) = scored_hypotheses(c, &soa, p);
+    };
+    let (hypotheses, mirrors) = scored_hypotheses(c, &prepared.soa, &prepared.bits, p);
     (
         runner_up_inliers(c, winner_mask, &hypotheses, p.inlier_threshold_m),
         mirror_runner_up(c, winner_mask, &mirrors, p.inlier_threshold_m),
@@ -515,22 +533,22 @@ pub fn runner_up_outside(c: &Correspondences, winner_mask: &[bool], p: &Sc2Param
 fn scored_hypotheses(
     c: &Correspondences,
     soa: &SoaCorrespondences,
+    bits: &BitMatrix,
     p: &Sc2Params,
 ) -> (Vec<Hypothesis>, Vec<[[f32; 4]; 3]>) {
     let n = c.len();
-    let bits = BitMatrix::new(soa, p.sigma_m);
-    let scores = seed_scores(&bits, p.candidates.max(p.num_seeds));
+    let scores = seed_scores(bits, p.candidates.max(p.num_seeds));
     let seeds = select_seeds(c, &scores, p.num_seeds, p.nms_radius_m);
     let k = p.k.clamp(2, 63).min(n - 1);
     let tau2 = (p.inlier_threshold_m * p.inlier_threshold_m) as f32;
     let both: Vec<(Hypothesis, Option<[[f32; 4]; 3]>)> = seeds
         .par_iter()
         .filter_map(|&s| {
-            let local = local_set(&bits, s as usize, k);
+            let local = local_set(bits, s as usize, k);
             if local.len() < 3 {
                 return None;
             }
-            let mat = local_matrix(&bits, &local);
+            let mat = local_matrix(bits, &local);
             let w = principal_vector(&mat, local.len(), p.power_iterations);
             let t = weighted_procrustes(&c.source, &c.target, &local, &w)?;
             let (count, score) = soa.count_inliers(&t.to_f32(), tau2);

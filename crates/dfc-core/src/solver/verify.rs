@@ -27,6 +27,28 @@ pub fn count_inliers(c: &Correspondences, t: &Transform, tau_m: f64) -> (usize, 
     (count, score)
 }
 
+/// A consistency solver's result: its refined winner `t` with `count` inliers, the inlier mask,
+/// and the runner-up and mirror counts among its `hypotheses` and `mirrors`.
+pub(crate) fn consistency_result(
+    c: &Correspondences,
+    (t, count): (Transform, usize),
+    hypotheses: &[Hypothesis],
+    mirrors: &[[[f32; 4]; 3]],
+    tau_m: f64,
+) -> SolverResult {
+    let mask = inlier_mask(c, &t, tau_m);
+    let runner_up = runner_up_inliers(c, &mask, hypotheses, tau_m);
+    let mirror = mirror_runner_up(c, &mask, mirrors, tau_m);
+    SolverResult {
+        target_from_source: t,
+        num_inliers: count,
+        inlier_mask: mask,
+        num_hypotheses: hypotheses.len(),
+        runner_up_inliers: runner_up,
+        mirror_inliers: mirror,
+    }
+}
+
 /// Per correspondence: residual below `tau_m`.
 #[must_use]
 pub fn inlier_mask(c: &Correspondences, t: &Transform, tau_m: f64) -> Vec<bool> {
