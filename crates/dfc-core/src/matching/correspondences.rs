@@ -9,6 +9,7 @@ use rayon::prelude::*;
 use crate::cloud::{Correspondences, Point};
 use crate::error::Result;
 use crate::features::Fpfh;
+use crate::matching::brute::NearestTwo;
 use crate::matching::{DescriptorBlocks, FeatureIndex};
 
 /// Above this many descriptors to search, the k-d tree is used instead of the brute-force kernel
@@ -42,8 +43,19 @@ impl NearestDescriptors {
         }
     }
 
+    /// Both directions: the nearest two of every `source` descriptor among `target`'s (as
+    /// [`Self::nearest_two_many`]), and of every `target` descriptor among `source`'s; from one
+    /// pass over the distances where both sides are brute force.
+    fn nearest_two_both_ways(source: &[Fpfh], target: &[Fpfh]) -> Result<(Vec<NearestTwo>, Vec<NearestTwo>)> {
+        if source.len() <= BRUTE_FORCE_MAX_DESCRIPTORS && target.len() <= BRUTE_FORCE_MAX_DESCRIPTORS {
+            return Ok(DescriptorBlocks::new(target).nearest_two_both_ways(source));
+        }
+        let (target_index, source_index) = (Self::new(target)?, Self::new(source)?);
+        Ok((target_index.nearest_two_many(source), source_index.nearest_two_many(target)))
+    }
+
     /// `(index, d1, d2)`: the nearest and the second squared distance, in query order.
-    fn nearest_two_many(&self, queries: &[Fpfh]) -> Vec<Option<(u32, f32, f32)>> {
+    fn nearest_two_many(&self, queries: &[Fpfh]) -> Vec<NearestTwo> {
         match self {
             Self::Brute(b) => b.nearest_two_many(queries),
             Self::Tree(t) => queries.par_iter().map(|q| t.nearest_two(q)).collect(),
@@ -125,22 +137,21 @@ fn random_pairs(
     target_features: &[Fpfh],
     options: &MatchOptions,
 ) -> Result<Vec<(u32, u32)>> {
-    let target_index = NearestDescriptors::new(target_features)?;
     Ok(if options.mutual {
-        let source_index = NearestDescriptors::new(source_features)?;
-        let forward = target_index.nearest_many(source_features);
-        let backward = source_index.nearest_many(target_features);
+        let (forward, backward) =
+            NearestDescriptors::nearest_two_both_ways(source_features, target_features)?;
         let mutual: Vec<(u32, u32)> = forward
             .iter()
             .enumerate()
-            .filter_map(|(i, r)| r.map(|(j, _)| (i as u32, j)))
-            .filter(|&(i, j)| backward[j as usize].is_some_and(|(b, _)| b == i))
+            .filter_map(|(i, r)| r.map(|(j, _, _)| (i as u32, j)))
+            .filter(|&(i, j)| backward[j as usize].is_some_and(|(b, _, _)| b == i))
             .collect();
         subsample_indices(mutual.len(), options.max_correspondences, options.seed)
             .into_iter()
             .map(|k| mutual[k as usize])
             .collect()
     } else {
+        let target_index = NearestDescriptors::new(target_features)?;
         let chosen = subsample_indices(source_features.len(), options.max_correspondences, options.seed);
         let queries: Vec<Fpfh> = chosen.iter().map(|&i| source_features[i as usize]).collect();
         chosen
@@ -160,21 +171,19 @@ fn ranked_pairs(
     options: &MatchOptions,
 ) -> Result<Vec<(u32, u32)>> {
     let ratio = |d1: f32, d2: f32| if d2 > 0.0 { (d1 / d2).sqrt() } else { 1.0 };
-    let target_index = NearestDescriptors::new(target_features)?;
-    let forward: Vec<(u32, u32, f32)> = target_index
-        .nearest_two_many(source_features)
-        .into_iter()
-        .enumerate()
-        .filter_map(|(i, r)| r.map(|(j, d1, d2)| (i as u32, j, ratio(d1, d2))))
-        .collect();
-    let mut pairs: Vec<(u32, u32, f32)> = if options.both_directions || options.mutual {
-        let source_index = NearestDescriptors::new(source_features)?;
-        let backward: Vec<(u32, u32, f32)> = source_index
-            .nearest_two_many(target_features)
+    let scored = |found: Vec<NearestTwo>| -> Vec<(u32, u32, f32)> {
+        found
             .into_iter()
             .enumerate()
-            .filter_map(|(j, r)| r.map(|(i, d1, d2)| (i, j as u32, ratio(d1, d2))))
-            .collect();
+            .filter_map(|(i, r)| r.map(|(j, d1, d2)| (i as u32, j, ratio(d1, d2))))
+            .collect()
+    };
+    let mut pairs: Vec<(u32, u32, f32)> = if options.both_directions || options.mutual {
+        let (forward, backward) =
+            NearestDescriptors::nearest_two_both_ways(source_features, target_features)?;
+        let forward = scored(forward);
+        // The target's matches as (source, target) pairs.
+        let backward = scored(backward).into_iter().map(|(j, i, r)| (i, j, r));
         let mut all: Vec<(u32, u32, f32)> = forward.into_iter().chain(backward).collect();
         all.sort_by(|a, b| (a.0, a.1).cmp(&(b.0, b.1)).then(a.2.total_cmp(&b.2)));
         if options.mutual {
@@ -186,7 +195,7 @@ fn ranked_pairs(
             all
         }
     } else {
-        forward
+        scored(NearestDescriptors::new(target_features)?.nearest_two_many(source_features))
     };
     if pairs.len() > options.max_correspondences {
         match options.selection {
