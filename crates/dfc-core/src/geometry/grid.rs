@@ -44,7 +44,7 @@ impl RadiusGrid {
         {
             return None;
         }
-        let (lo, hi) = crate::geometry::voxel::bounds(points);
+        let ((lo, hi), _) = crate::cloud::bounds_of(points);
         // A little wider than the radius, so that rounding in the cell coordinates never puts a
         // point within the radius two cells away.
         let cell = f64::from(radius_m) * 1.001;

@@ -3,13 +3,13 @@
 //! Output order is deterministic: voxels sorted by their integer (x, y, z) key, lexicographically.
 //! Normals, when present, are averaged per voxel and renormalised.
 
-use crate::cloud::{Point, PointCloud};
+use crate::cloud::{Point, PointCloud, bounds_of};
 use crate::error::{Error, Result};
 
 /// The integer key of a point's voxel: its cell coordinates from the cloud's minimum corner in
 /// 21-bit fields, so that key order is (x, y, z) lexicographic order.
 fn voxel_key_of(points: &[Point], voxel_size_m: f64) -> Result<impl Fn(&Point) -> u64> {
-    let (lo, hi) = bounds(points);
+    let ((lo, hi), _) = bounds_of(points);
     let inv = 1.0 / voxel_size_m;
     let mut span = [0i64; 3];
     for k in 0..3 {
@@ -110,11 +110,6 @@ impl VoxelTable {
         order.sort_unstable_by_key(|&v| self.keys[v as usize]);
         order
     }
-}
-
-/// The bounding box `(min, max)` of `points` (infinite, inverted, for none).
-pub(crate) fn bounds(points: &[Point]) -> (Point, Point) {
-    crate::cloud::bounds_of(points).0
 }
 
 fn check_voxel(voxel_size_m: f64) -> Result<()> {
@@ -270,7 +265,7 @@ mod tests {
     /// The definition: points sorted by (21-bit field key, index), runs of equal keys averaged
     /// in that order.
     fn reference(cloud: &PointCloud, voxel: f64) -> PointCloud {
-        let (lo, _) = bounds(&cloud.points);
+        let ((lo, _), _) = bounds_of(&cloud.points);
         let inv = 1.0 / voxel;
         let mut keys: Vec<(u64, usize)> = cloud
             .points

@@ -35,6 +35,17 @@ type Block = [[f32; LANES]; FPFH_DIM];
 /// and the second nearest, or `None` where there is nothing to find.
 pub type NearestTwo = Option<(u32, f32, f32)>;
 
+/// One call of the kernel: [`QUERIES`] queries (a short group repeats its last one), their
+/// numbers `ids` (ascending), how many of them are real, and the number of the first block
+/// scanned.
+#[derive(Clone, Copy)]
+struct Group<'q> {
+    queries: [&'q Fpfh; QUERIES],
+    ids: [u32; QUERIES],
+    real: usize,
+    first_block: u32,
+}
+
 /// Descriptors laid out for the brute-force kernel.
 #[derive(Debug, Clone)]
 pub struct DescriptorBlocks {
@@ -233,8 +244,8 @@ impl DescriptorBlocks {
                 // SAFETY: this function is compiled for AVX2 and FMA and only called where the
                 // CPU has both.
                 #[allow(unsafe_code)]
-                blocks.scan_task_with(task, first_query, cols, |b, first, q, best, c, ids, m| unsafe {
-                    scan_avx2::<COLS>(b, first, q, best, c, ids, m);
+                blocks.scan_task_with(task, first_query, cols, |b, group, best, c| unsafe {
+                    scan_avx2::<COLS>(b, group, best, c);
                 })
             }
             if level.avx2() {
@@ -255,15 +266,7 @@ impl DescriptorBlocks {
         task: &[Fpfh],
         first_query: usize,
         cols: &mut [ColumnBest],
-        kernel: impl Fn(
-            &[Block],
-            u32,
-            [&Fpfh; QUERIES],
-            &mut [LaneBest; QUERIES],
-            &mut [ColumnBest],
-            [u32; QUERIES],
-            usize,
-        ),
+        kernel: impl Fn(&[Block], &Group<'_>, &mut [LaneBest; QUERIES], &mut [ColumnBest]),
     ) -> Vec<NearestTwo> {
         let groups: Vec<&[Fpfh]> = task.chunks(QUERIES).collect();
         let mut best = vec![[LaneBest::EMPTY; QUERIES]; groups.len()];
@@ -275,9 +278,13 @@ impl DescriptorBlocks {
             let tile_cols = cols.get_mut(first_block..first_block + tile.len()).unwrap_or_default();
             for (g, group) in groups.iter().enumerate() {
                 // A short last group repeats its last query (and drops the repeats' answers).
-                let q: [&Fpfh; QUERIES] = std::array::from_fn(|i| &group[i.min(group.len() - 1)]);
-                let ids: [u32; QUERIES] = std::array::from_fn(|i| (first_query + g * QUERIES + i) as u32);
-                kernel(tile, first_block as u32, q, &mut best[g], tile_cols, ids, group.len());
+                let call = Group {
+                    queries: std::array::from_fn(|i| &group[i.min(group.len() - 1)]),
+                    ids: std::array::from_fn(|i| (first_query + g * QUERIES + i) as u32),
+                    real: group.len(),
+                    first_block: first_block as u32,
+                };
+                kernel(tile, &call, &mut best[g], tile_cols);
             }
         }
         let mut out = Vec::with_capacity(task.len());
@@ -288,19 +295,17 @@ impl DescriptorBlocks {
     }
 }
 
-/// The kernel: [`QUERIES`] queries against every block; with `COLS`, the first `m` of them
-/// (numbered `ids`, ascending) also update each block's [`ColumnBest`] in `cols`, in query order,
-/// so that ties go to the lower query number.
+/// The kernel: `group`'s queries against every block; with `COLS`, its real queries also
+/// update each block's [`ColumnBest`] in `cols`, in query order, so that ties go to the lower
+/// query number.
 #[inline(always)]
 fn scan<const COLS: bool>(
     blocks: &[Block],
-    first_block: u32,
-    q: [&Fpfh; QUERIES],
+    group: &Group<'_>,
     best: &mut [LaneBest; QUERIES],
     cols: &mut [ColumnBest],
-    ids: [u32; QUERIES],
-    m: usize,
 ) {
+    let Group { queries: q, ids, real: m, first_block } = *group;
     for (b, block) in blocks.iter().enumerate() {
         let mut acc = [[0.0f32; LANES]; QUERIES];
         for k in 0..FPFH_DIM {
@@ -338,12 +343,9 @@ fn scan<const COLS: bool>(
 #[allow(unsafe_code)]
 unsafe fn scan_avx2<const COLS: bool>(
     blocks: &[Block],
-    first_block: u32,
-    q: [&Fpfh; QUERIES],
+    group: &Group<'_>,
     best: &mut [LaneBest; QUERIES],
     cols: &mut [ColumnBest],
-    ids: [u32; QUERIES],
-    m: usize,
 ) {
     use std::arch::x86_64::{
         __m256, __m256i, _CMP_LT_OQ, _mm256_blendv_ps, _mm256_castps_si256, _mm256_castsi256_ps,
@@ -352,6 +354,7 @@ unsafe fn scan_avx2<const COLS: bool>(
         _mm256_sub_ps,
     };
     const HALF: usize = LANES / 2;
+    let Group { queries: q, ids, real: m, first_block } = *group;
     let inf = _mm256_set1_ps(f32::INFINITY);
     // SAFETY (every load and store of `best` below): each lane array holds LANES = 2 * HALF
     // values; unaligned accesses.
